@@ -1,0 +1,33 @@
+gtest_dep = dependency('gtest', main : true, fallback : ['gtest', 'gtest_main_dep'])
+benchmark_dep = dependency('benchmark', required : false, fallback : ['google-benchmark', 'google_benchmark_dep'])
+
+test_env = environment()
+test_env.set('FOVEA_MRI_DIR', get_option('mri_dir'))
+test_env.set('FOVEA_SOURCE_DIR', meson.project_source_root())
+
+# One GoogleTest suite per module; each states behaviour that can fail.
+test_suites = {
+  'volume' : 'test_volume.cpp',
+  'readers' : 'test_readers.cpp',
+  'phantoms' : 'test_phantoms.cpp',
+  'layout' : 'test_layout.cpp',
+  'haar' : 'test_haar.cpp',
+  'codec' : 'test_codec.cpp',
+  'store' : 'test_store.cpp',
+  'foveation' : 'test_foveation.cpp',
+  'schedule' : 'test_schedule.cpp',
+  'cli' : 'test_cli.cpp',
+}
+foreach name, source : test_suites
+  exe = executable('test_' + name, source, 'test_util.cpp',
+    dependencies : [core_dep, gtest_dep])
+  test(name, exe, env : test_env, timeout : 600, protocol : 'gtest')
+endforeach
+
+subdir('fuzz')
+
+if benchmark_dep.found()
+  bench_store = executable('bench_store', 'bench_store.cpp', 'test_util.cpp',
+    dependencies : [core_dep, benchmark_dep, gtest_dep])
+  benchmark('store', bench_store, env : test_env, timeout : 1800)
+endif

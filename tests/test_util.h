@@ -1,0 +1,36 @@
+#pragma once
+
+#include "volume.h"
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <random>
+#include <string>
+
+namespace fovea::testing {
+
+// A fresh folder under the system temp dir, removed when the object goes away.
+class TempDir {
+public:
+    TempDir();
+    ~TempDir();
+    TempDir(const TempDir&) = delete;
+    TempDir& operator=(const TempDir&) = delete;
+    const std::filesystem::path& path() const { return path_; }
+    std::string file(const std::string& name) const { return (path_ / name).string(); }
+
+private:
+    std::filesystem::path path_;
+};
+
+// Path of an MRI head of Debian's mricron-data (ch2.nii.gz, ch2better.nii.gz), if installed.
+std::optional<std::string> mriPath(const std::string& name);
+
+// A seeded volume of smooth structure plus noise, so that wavelets and codecs see realistic data.
+Volume seededVolume(const Dims& dims, VoxelType type, uint32_t seed);
+
+std::string readFile(const std::string& path);
+void writeFile(const std::string& path, const std::string& bytes);
+
+} // namespace fovea::testing
