@@ -34,9 +34,9 @@ Volume readAll(VolumeSource& source) {
     const int64_t slab = std::max<int64_t>(1, (int64_t{16} << 20) / std::max<int64_t>(1, slice));
     for (int64_t z = 0; z < d[2]; z += slab) {
         const int64_t nz = std::min(slab, d[2] - z);
-        source.readBox(Box{{0, 0, z}, {d[0], d[1], nz}},
-                       std::span<int32_t>(volume.voxels.data() + z * slice,
-                                          static_cast<size_t>(nz * slice)));
+        source.readBox(
+            Box{{0, 0, z}, {d[0], d[1], nz}},
+            std::span<int32_t>(volume.voxels.data() + z * slice, static_cast<size_t>(nz * slice)));
     }
     return volume;
 }
@@ -47,9 +47,8 @@ void MemorySource::readBox(const Box& box, std::span<int32_t> out) {
     size_t i = 0;
     for (int64_t z = 0; z < box.size[2]; ++z)
         for (int64_t y = 0; y < box.size[1]; ++y) {
-            const int32_t* row =
-                volume_.voxels.data() + volume_.index(box.origin[0], box.origin[1] + y,
-                                                      box.origin[2] + z);
+            const int32_t* row = volume_.voxels.data() +
+                                 volume_.index(box.origin[0], box.origin[1] + y, box.origin[2] + z);
             std::copy(row, row + box.size[0], out.data() + i);
             i += static_cast<size_t>(box.size[0]);
         }

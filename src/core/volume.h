@@ -12,8 +12,8 @@
 
 namespace fovea {
 
-using Dims = std::array<int64_t, 3>;     // x, y, z in voxels
-using Spacing = std::array<double, 3>;   // x, y, z in mm
+using Dims = std::array<int64_t, 3>;   // x, y, z in voxels
+using Spacing = std::array<double, 3>; // x, y, z in mm
 
 // Largest accepted extent per axis and in all; larger requests are refused as absurd, not tried.
 inline constexpr int64_t kMaxAxis = int64_t{1} << 20;
@@ -23,7 +23,9 @@ inline constexpr int64_t kMaxVoxels = int64_t{1} << 40;
 // voxel count times bytesPerVoxel overflows; returns the voxel count.
 int64_t validateDims(const Dims& dims, int bytesPerVoxel, std::string_view what);
 
-inline int64_t voxelCount(const Dims& dims) { return dims[0] * dims[1] * dims[2]; }
+inline int64_t voxelCount(const Dims& dims) {
+    return dims[0] * dims[1] * dims[2];
+}
 
 // An axis-aligned box of voxels: origin and size, both in voxels.
 struct Box {
