@@ -14,7 +14,6 @@ core_sources = files(
   # wavelet store
   'layout.cpp',
   'haar.cpp',
-  'quantizer.cpp',
   'codec.cpp',
   'codec_rle.cpp',
   'codec_context.cpp',

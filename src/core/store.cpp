@@ -1,1 +1,146 @@
-// placeholder: being written
+#include "store.h"
+
+#include "error.h"
+
+#include <cerrno>
+#include <cstring>
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <utility>
+
+namespace fovea {
+
+Store Store::open(const std::string& path) {
+    Store store;
+    store.path_ = path;
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) fail("{}: cannot open: {}", path, std::strerror(errno));
+    struct stat st {};
+    if (::fstat(fd, &st) != 0) {
+        const int err = errno;
+        ::close(fd);
+        fail("{}: cannot stat: {}", path, std::strerror(err));
+    }
+    store.size_ = static_cast<uint64_t>(st.st_size);
+    if (store.size_ < kHeaderSize) {
+        ::close(fd);
+        fail("{}: truncated: {} bytes, shorter than the {}-byte store header", path, store.size_,
+             kHeaderSize);
+    }
+    void* map = ::mmap(nullptr, store.size_, PROT_READ, MAP_SHARED, fd, 0);
+    ::close(fd);
+    if (map == MAP_FAILED) fail("{}: cannot map: {}", path, std::strerror(errno));
+    store.map_ = static_cast<const uint8_t*>(map);
+
+    StoreHeader& h = store.header_;
+    h = decodeHeader(std::span<const uint8_t>(store.map_, kHeaderSize), path);
+    if (h.fileSize != store.size_)
+        fail("{}: truncated or extended: the header says {} bytes, the file has {}", path,
+             h.fileSize, store.size_);
+    store.layout_ = layoutOf(h, path);
+    const uint64_t indexBytes = static_cast<uint64_t>(h.nodeCount) * kIndexEntrySize;
+    if (h.indexOffset < kHeaderSize || h.indexOffset > store.size_ ||
+        indexBytes > store.size_ - h.indexOffset)
+        fail("{}: index lies outside the file", path);
+    if (h.dataOffset > store.size_ || h.dataSize > store.size_ - h.dataOffset)
+        fail("{}: node data lies outside the file", path);
+    const std::span<const uint8_t> index(store.map_ + h.indexOffset, indexBytes);
+    if (checksum(index) != h.indexChecksum)
+        fail("{}: index checksum mismatch: the store is corrupt", path);
+    store.index_.resize(static_cast<size_t>(h.nodeCount));
+    for (int64_t i = 0; i < h.nodeCount; ++i) {
+        IndexEntry& e = store.index_[static_cast<size_t>(i)];
+        e = decodeIndexEntry(
+            index.subspan(static_cast<size_t>(i) * kIndexEntrySize).first<kIndexEntrySize>());
+        if (e.offset > h.dataSize || e.size > h.dataSize - e.offset)
+            fail("{}: node {} lies outside the node data", path, i);
+        if (!codecFromName(codecName(e.codec))) fail("{}: node {} has unknown codec", path, i);
+    }
+    return store;
+}
+
+Store::Store(Store&& other) noexcept {
+    *this = std::move(other);
+}
+
+Store& Store::operator=(Store&& other) noexcept {
+    if (this != &other) {
+        if (map_) ::munmap(const_cast<uint8_t*>(map_), size_);
+        path_ = std::move(other.path_);
+        map_ = std::exchange(other.map_, nullptr);
+        size_ = std::exchange(other.size_, 0);
+        header_ = std::move(other.header_);
+        layout_ = other.layout_;
+        index_ = std::move(other.index_);
+    }
+    return *this;
+}
+
+Store::~Store() {
+    if (map_) ::munmap(const_cast<uint8_t*>(map_), size_);
+}
+
+std::span<const uint8_t> Store::code(int64_t index) const {
+    const IndexEntry& e = entry(index);
+    return {map_ + header_.dataOffset + e.offset, e.size};
+}
+
+bool Store::verifyNode(int64_t index) const {
+    return checksum(code(index)) == entry(index).checksum;
+}
+
+template <typename T> void Store::decodeAs(int64_t index, std::span<T> out) const {
+    if (static_cast<int>(sizeof(T) * 8) != header_.coefficientBits)
+        fail("{}: coefficients are {}-bit, asked for {}-bit", path_, header_.coefficientBits,
+             sizeof(T) * 8);
+    const NodeKey key = layout_.keyOf(index);
+    if (static_cast<int64_t>(out.size()) != layout_.coefficientsIn(key))
+        fail("{}: node {} has {} coefficients, buffer holds {}", path_, index,
+             layout_.coefficientsIn(key), out.size());
+    if (!verifyNode(index))
+        fail("{}: node {} checksum mismatch: the store is corrupt", path_, index);
+    const NodeShape shape{layout_.k(), layout_.blocksIn(key), key.level};
+    decodeNode(entry(index).codec, shape, code(index), out);
+}
+
+void Store::decode(int64_t index, std::span<int32_t> out) const {
+    decodeAs(index, out);
+}
+void Store::decode(int64_t index, std::span<int64_t> out) const {
+    decodeAs(index, out);
+}
+
+ValidationReport validateStore(const Store& store, bool decodeEveryNode) {
+    ValidationReport report;
+    report.nodes = store.header().nodeCount;
+    std::vector<int32_t> c32;
+    std::vector<int64_t> c64;
+    for (int64_t i = 0; i < report.nodes; ++i) {
+        bool bad = false;
+        if (!store.verifyNode(i)) {
+            ++report.badChecksums;
+            bad = true;
+        } else if (decodeEveryNode) {
+            const size_t n =
+                static_cast<size_t>(store.layout().coefficientsIn(store.layout().keyOf(i)));
+            try {
+                if (store.header().coefficientBits == 32) {
+                    c32.resize(n);
+                    store.decode(i, c32);
+                } else {
+                    c64.resize(n);
+                    store.decode(i, c64);
+                }
+            } catch (const Error&) {
+                ++report.badCodes;
+                bad = true;
+            }
+        }
+        if (bad && report.badNodes.size() < 16) report.badNodes.push_back(i);
+    }
+    return report;
+}
+
+} // namespace fovea

@@ -1,0 +1,44 @@
+#pragma once
+
+#include "foveation.h"
+#include "layout.h"
+
+#include <optional>
+#include <string_view>
+#include <vector>
+
+namespace fovea {
+
+// The order in which a fovea request's node set goes out (thesis §3.3).
+enum class Scheme : uint8_t {
+    RegionBased = 1,  // ROI_L at full resolution first (with its ancestors), then wider shells
+    CoarseToFine = 2, // all average blocks and ROI_1 first, then ROI_2 ... ROI_L
+};
+
+std::string_view schemeName(Scheme scheme);
+std::optional<Scheme> schemeFromName(std::string_view name);
+
+struct ScheduleOptions {
+    // Leave out nodes whose footprint is all padding: no voxel of the original extent depends
+    // on them. Off gives the thesis's equations over the padded grid exactly.
+    bool skipPadding = true;
+};
+
+struct Schedule {
+    Scheme scheme = Scheme::RegionBased;
+    // iterations[i] in send order; within an iteration parents come before children.
+    std::vector<std::vector<NodeKey>> iterations;
+};
+
+// The foveated node set W_f: the nodes covering every ROI_i, closed under ancestors, and all
+// average blocks. Both schemes cover exactly this set. Sorted in index order.
+std::vector<NodeKey> foveatedNodeSet(const Layout& layout, const FoveaRequest& request,
+                                     const ScheduleOptions& options = {});
+
+// L iterations (one for L = 0). Region-based iteration i adds the nodes covering ROI_{L-i+1}
+// and their ancestors not yet scheduled; the remaining average blocks join the last iteration.
+// Coarse-to-fine iteration 1 holds all average blocks and ROI_1's nodes, iteration i ROI_i's.
+Schedule makeSchedule(const Layout& layout, const FoveaRequest& request, Scheme scheme,
+                      const ScheduleOptions& options = {});
+
+} // namespace fovea

@@ -1,0 +1,86 @@
+#pragma once
+
+#include "codec.h"
+#include "haar.h"
+#include "layout.h"
+#include "volume.h"
+
+#include <cstdint>
+#include <span>
+#include <string>
+
+namespace fovea {
+
+// The store file, version 1 (all little-endian):
+//   header  kHeaderSize bytes: the fields of StoreHeader, then an xxh3-64 of the bytes before it
+//   index   nodeCount entries of kIndexEntrySize bytes, in Layout index order
+//   data    the nodes' codes, each at its entry's offset from dataOffset
+// A reader checks the magic, the major version, both checksums and every bound before it trusts
+// an offset; each node's own checksum is checked when it is read or validated.
+inline constexpr char kStoreMagic[8] = {'F', 'O', 'V', 'E', 'A', 'S', 'T', 'O'};
+inline constexpr uint16_t kStoreVersionMajor = 1; // readers refuse other majors
+inline constexpr uint16_t kStoreVersionMinor = 0; // minors only append fields
+inline constexpr size_t kHeaderSize = 512;
+inline constexpr size_t kIndexEntrySize = 32;
+
+enum class PadMode : uint8_t { Zero = 0, Edge = 1 };
+
+struct StoreHeader {
+    uint16_t versionMajor = kStoreVersionMajor;
+    uint16_t versionMinor = kStoreVersionMinor;
+    Dims dims{0, 0, 0};   // original extent, voxels
+    Dims padded{0, 0, 0}; // padded to the root grid
+    Spacing spacing{1.0, 1.0, 1.0};
+    PadMode pad = PadMode::Zero;
+    VoxelType sourceType = VoxelType::U8;
+    VoxelType storedType = VoxelType::U8;
+    Transform transform = Transform::Lifting;
+    uint8_t coefficientBits = 32;     // 32 or 64
+    CodecId codec = CodecId::Context; // the codec most nodes use
+    uint8_t k = 8;
+    uint8_t maxLayer = 0;
+    uint16_t m = 16;
+    double scale = 1.0; // physical = voxel * scale + offset
+    double offset = 0.0;
+    int32_t quantStep = 1; // voxel = coded value * quantStep + quantBase (1, 0 when lossless)
+    int32_t quantBase = 0;
+    int32_t maxError = 0; // stated bound on |voxel - original| (0: lossless)
+    int32_t valueMin = 0; // voxel range of the original extent
+    int32_t valueMax = 0;
+    int64_t nodeCount = 0;
+    uint64_t indexOffset = 0;
+    uint64_t dataOffset = 0;
+    uint64_t dataSize = 0;
+    uint64_t fileSize = 0;
+    uint64_t indexChecksum = 0;
+    std::string description; // at most 127 bytes are kept
+};
+
+enum class NodeFlag : uint8_t {
+    AllZero = 1, // every coefficient is zero
+    Outside = 2, // the footprint holds no voxel of the original extent
+};
+
+struct IndexEntry {
+    uint64_t offset = 0; // from the header's dataOffset
+    uint32_t size = 0;   // bytes of code
+    CodecId codec = CodecId::Context;
+    uint8_t flags = 0;
+    uint64_t checksum = 0; // xxh3-64 of the code
+    int32_t valueMin = 0;  // range of the full-resolution voxels in the node's footprint
+    int32_t valueMax = 0;  // (original extent only), for culling by transfer function
+    bool has(NodeFlag flag) const { return (flags & static_cast<uint8_t>(flag)) != 0; }
+};
+
+void encodeHeader(const StoreHeader& header, std::span<uint8_t, kHeaderSize> out);
+// Throws Error (prefixed with `name`) on a wrong magic, version, checksum or inconsistent field.
+StoreHeader decodeHeader(std::span<const uint8_t> bytes, const std::string& name);
+void encodeIndexEntry(const IndexEntry& entry, std::span<uint8_t, kIndexEntrySize> out);
+IndexEntry decodeIndexEntry(std::span<const uint8_t, kIndexEntrySize> in);
+
+uint64_t checksum(std::span<const uint8_t> bytes);
+
+// The layout a header describes; throws Error when it contradicts the header's own fields.
+Layout layoutOf(const StoreHeader& header, const std::string& name);
+
+} // namespace fovea
