@@ -4,6 +4,7 @@ benchmark_dep = dependency('benchmark', required : false, fallback : ['google-be
 test_env = environment()
 test_env.set('FOVEA_MRI_DIR', get_option('mri_dir'))
 test_env.set('FOVEA_SOURCE_DIR', meson.project_source_root())
+test_env.set('FOVEA_BIN', fovea_exe.full_path())
 
 # One GoogleTest suite per module; each states behaviour that can fail.
 test_suites = {
@@ -20,8 +21,8 @@ test_suites = {
 }
 foreach name, source : test_suites
   exe = executable('test_' + name, source, 'test_util.cpp',
-    dependencies : [core_dep, gtest_dep])
-  test(name, exe, env : test_env, timeout : 600, protocol : 'gtest')
+    dependencies : [core_dep, gtest_dep, json_dep])
+  test(name, exe, env : test_env, timeout : 600, protocol : 'gtest', depends : fovea_exe)
 endforeach
 
 subdir('fuzz')

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <type_traits>
 
 namespace fovea {
 
@@ -61,56 +62,68 @@ int chooseCoefficientBits(Transform transform, VoxelType type, int levels) {
 
 namespace {
 
+// Wrapping arithmetic: a store's coefficients are checked against their checksum, not their
+// range, so a hostile or mis-sized store must give garbage values, never undefined behaviour.
+template <typename T> T add(T a, T b) {
+    using U = std::make_unsigned_t<T>;
+    return static_cast<T>(static_cast<U>(a) + static_cast<U>(b));
+}
+template <typename T> T sub(T a, T b) {
+    using U = std::make_unsigned_t<T>;
+    return static_cast<T>(static_cast<U>(a) - static_cast<U>(b));
+}
+
 // One lifting step along `axis` at stride `st`: pairs (p, p + st) whose coordinate along the
 // axis is a multiple of 2·st, over every other coordinate that is a multiple of st.
-template <typename T, bool Forward> void liftAxis(T* cube, int64_t side, int64_t st, int axis) {
+// Only coordinates below `limit` (multiples of 2·st) are visited: beyond it all is zero.
+template <typename T, bool Forward>
+void liftAxis(T* cube, int64_t side, int64_t st, int axis, const Dims& limit) {
     const int64_t stride[3] = {1, side, side * side};
     const int64_t pair = st * stride[axis];
     int64_t step[3] = {st, st, st};
     step[axis] = 2 * st;
-    for (int64_t z = 0; z < side; z += step[2])
-        for (int64_t y = 0; y < side; y += step[1]) {
+    for (int64_t z = 0; z < limit[2]; z += step[2])
+        for (int64_t y = 0; y < limit[1]; y += step[1]) {
             T* row = cube + z * stride[2] + y * stride[1];
-            for (int64_t x = 0; x < side; x += step[0]) {
+            for (int64_t x = 0; x < limit[0]; x += step[0]) {
                 T& p0 = row[x];
                 T& p1 = row[x + pair];
                 if constexpr (Forward) {
-                    const T h = p0 - p1;
-                    p1 = static_cast<T>(p1 + (h >> 1));
-                    p0 = h;
-                    std::swap(p0, p1); // low at offset 0, high at offset st
+                    const T h = sub(p0, p1);
+                    p0 = add(p1, static_cast<T>(h >> 1)); // low at offset 0
+                    p1 = h;                               // high at offset st
                 } else {
                     const T l = p0, h = p1;
-                    p1 = static_cast<T>(l - (h >> 1));
-                    p0 = static_cast<T>(p1 + h);
+                    p1 = sub(l, static_cast<T>(h >> 1));
+                    p0 = add(p1, h);
                 }
             }
         }
 }
 
-template <typename T, bool Forward> void thesisCells(T* cube, int64_t side, int64_t st) {
+template <typename T, bool Forward>
+void thesisCells(T* cube, int64_t side, int64_t st, const Dims& limit) {
     const int64_t sy = side, sz = side * side;
     const int64_t offset[8] = {0,  st * sz,       st * sy,       st * (sy + sz),
                                st, st * (1 + sz), st * (1 + sy), st * (1 + sy + sz)};
-    for (int64_t z = 0; z < side; z += 2 * st)
-        for (int64_t y = 0; y < side; y += 2 * st)
-            for (int64_t x = 0; x < side; x += 2 * st) {
+    for (int64_t z = 0; z < limit[2]; z += 2 * st)
+        for (int64_t y = 0; y < limit[1]; y += 2 * st)
+            for (int64_t x = 0; x < limit[0]; x += 2 * st) {
                 T* cell = cube + z * sz + y * sy + x;
                 if constexpr (Forward) {
                     const T a = cell[0];
                     T sum = a;
                     for (int s = 1; s < 8; ++s) {
-                        sum += cell[offset[s]];
-                        cell[offset[s]] = static_cast<T>(a - cell[offset[s]]);
+                        sum = add(sum, cell[offset[s]]);
+                        cell[offset[s]] = sub(a, cell[offset[s]]);
                     }
                     cell[0] = sum;
                 } else {
                     T total = cell[0];
-                    for (int s = 1; s < 8; ++s) total += cell[offset[s]];
+                    for (int s = 1; s < 8; ++s) total = add(total, cell[offset[s]]);
                     const T a = total / 8; // exact: total = 8a by construction
                     cell[0] = a;
-                    for (int s = 1; s < 8; ++s)
-                        cell[offset[s]] = static_cast<T>(a - cell[offset[s]]);
+                    for (int s = 1; s < 8; ++s) cell[offset[s]] = sub(a, cell[offset[s]]);
                 }
             }
 }
@@ -122,13 +135,23 @@ template <typename T, bool Forward> void thesisCells(T* cube, int64_t side, int6
 
 template <typename T>
 void forwardCube(Transform transform, std::span<T> cube, int64_t side, int levels) {
+    forwardCube<T>(transform, cube, side, levels, Dims{side, side, side});
+}
+
+template <typename T>
+void forwardCube(Transform transform, std::span<T> cube, int64_t side, int levels,
+                 const Dims& extent) {
     assert(static_cast<int64_t>(cube.size()) == side * side * side);
+    Dims limit = extent;
     for (int pass = 0; pass < levels; ++pass) {
         const int64_t st = int64_t{1} << pass;
+        // Cells holding any nonzero value; both transforms map an all-zero cell to zeros.
+        for (auto& l : limit) l = std::min(side, (l + 2 * st - 1) / (2 * st) * (2 * st));
         if (transform == Transform::Thesis) {
-            thesisCells<T, true>(cube.data(), side, st);
+            thesisCells<T, true>(cube.data(), side, st, limit);
         } else {
-            for (int axis = 0; axis < 3; ++axis) liftAxis<T, true>(cube.data(), side, st, axis);
+            for (int axis = 0; axis < 3; ++axis)
+                liftAxis<T, true>(cube.data(), side, st, axis, limit);
         }
     }
 }
@@ -136,45 +159,43 @@ void forwardCube(Transform transform, std::span<T> cube, int64_t side, int level
 template <typename T>
 void inverseCube(Transform transform, std::span<T> cube, int64_t side, int levels, int toLayer) {
     assert(static_cast<int64_t>(cube.size()) == side * side * side);
+    const Dims all{side, side, side};
     for (int pass = levels - 1; pass >= levels - toLayer; --pass) {
         const int64_t st = int64_t{1} << pass;
         if (transform == Transform::Thesis) {
-            thesisCells<T, false>(cube.data(), side, st);
+            thesisCells<T, false>(cube.data(), side, st, all);
         } else {
-            for (int axis = 2; axis >= 0; --axis) liftAxis<T, false>(cube.data(), side, st, axis);
+            for (int axis = 2; axis >= 0; --axis)
+                liftAxis<T, false>(cube.data(), side, st, axis, all);
         }
     }
 }
 
 namespace {
 
-// Calls visit(cubeIndex, packedIndex) for every coefficient of a node.
-template <typename Visit>
-void forEachNodeCoefficient(int64_t side, int levels, int k, const NodeKey& local, Visit&& visit) {
+// Copies a node between the in-place cube and its packed form, row by row.
+template <typename T, bool Gather>
+void copyNode(T* cube, int64_t side, int levels, int k, const NodeKey& local, T* packed) {
     const int64_t sy = side, sz = side * side;
     const int64_t kk = k;
-    if (local.level == kAverageLevel) {
-        const int64_t st = int64_t{1} << levels;
-        int64_t i = 0;
-        for (int64_t w = 0; w < kk; ++w)
-            for (int64_t v = 0; v < kk; ++v)
-                for (int64_t u = 0; u < kk; ++u)
-                    visit(((local.z * kk + w) * sz + (local.y * kk + v) * sy + local.x * kk + u) *
-                              st,
-                          i++);
-        return;
-    }
-    const int64_t cell = int64_t{1} << (levels - local.level); // cell size at this level
+    // A level's cells are `cell` voxels apart; subband s sits at offset s·st inside its cell.
+    const bool average = local.level == kAverageLevel;
+    const int64_t cell = int64_t{1} << (average ? levels : levels - local.level);
     const int64_t st = cell / 2;
-    int64_t i = 0;
-    for (int s = 1; s <= kSubbands; ++s) {
+    const int first = average ? 0 : 1, last = average ? 0 : kSubbands;
+    for (int s = first; s <= last; ++s) {
         const int64_t hx = (s >> 2) & 1, hy = (s >> 1) & 1, hz = s & 1;
-        const int64_t base = hz * st * sz + hy * st * sy + hx * st;
+        T* base = cube + (hz * sz + hy * sy + hx) * st +
+                  (local.z * kk * sz + local.y * kk * sy + local.x * kk) * cell;
         for (int64_t w = 0; w < kk; ++w)
             for (int64_t v = 0; v < kk; ++v) {
-                const int64_t rowStart =
-                    base + (local.z * kk + w) * cell * sz + (local.y * kk + v) * cell * sy;
-                for (int64_t u = 0; u < kk; ++u) visit(rowStart + (local.x * kk + u) * cell, i++);
+                T* row = base + (w * sz + v * sy) * cell;
+                if constexpr (Gather) {
+                    for (int64_t u = 0; u < kk; ++u) packed[u] = row[u * cell];
+                } else {
+                    for (int64_t u = 0; u < kk; ++u) row[u * cell] = packed[u];
+                }
+                packed += kk;
             }
     }
 }
@@ -184,21 +205,23 @@ void forEachNodeCoefficient(int64_t side, int levels, int k, const NodeKey& loca
 template <typename T>
 void gatherNode(std::span<const T> cube, int64_t side, int levels, int k, const NodeKey& local,
                 std::span<T> out) {
-    forEachNodeCoefficient(side, levels, k, local, [&](int64_t c, int64_t p) {
-        out[static_cast<size_t>(p)] = cube[static_cast<size_t>(c)];
-    });
+    assert(static_cast<int64_t>(out.size()) ==
+           (local.level == kAverageLevel ? 1 : kSubbands) * int64_t{k} * k * k);
+    copyNode<T, true>(const_cast<T*>(cube.data()), side, levels, k, local, out.data());
 }
 
 template <typename T>
 void scatterNode(std::span<T> cube, int64_t side, int levels, int k, const NodeKey& local,
                  std::span<const T> in) {
-    forEachNodeCoefficient(side, levels, k, local, [&](int64_t c, int64_t p) {
-        cube[static_cast<size_t>(c)] = in[static_cast<size_t>(p)];
-    });
+    assert(static_cast<int64_t>(in.size()) ==
+           (local.level == kAverageLevel ? 1 : kSubbands) * int64_t{k} * k * k);
+    copyNode<T, false>(cube.data(), side, levels, k, local, const_cast<T*>(in.data()));
 }
 
 template void forwardCube<int32_t>(Transform, std::span<int32_t>, int64_t, int);
 template void forwardCube<int64_t>(Transform, std::span<int64_t>, int64_t, int);
+template void forwardCube<int32_t>(Transform, std::span<int32_t>, int64_t, int, const Dims&);
+template void forwardCube<int64_t>(Transform, std::span<int64_t>, int64_t, int, const Dims&);
 template void inverseCube<int32_t>(Transform, std::span<int32_t>, int64_t, int, int);
 template void inverseCube<int64_t>(Transform, std::span<int64_t>, int64_t, int, int);
 template void gatherNode<int32_t>(std::span<const int32_t>, int64_t, int, int, const NodeKey&,

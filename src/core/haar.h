@@ -34,6 +34,11 @@ int chooseCoefficientBits(Transform transform, VoxelType type, int levels);
 // an x, y, z offset of 0 or 1) and the average block's coefficient u at u·2^L.
 template <typename T>
 void forwardCube(Transform transform, std::span<T> cube, int64_t side, int levels);
+// The same when every value outside [0, extent) is zero (zero padding): only cells holding some
+// of the extent are computed, the rest stay zero, as the full transform would leave them.
+template <typename T>
+void forwardCube(Transform transform, std::span<T> cube, int64_t side, int levels,
+                 const Dims& extent);
 // Inverts detail levels 0 .. toLayer-1 only, so that the cube holds layer `toLayer` at the
 // voxels whose coordinates are multiples of 2^(levels - toLayer); toLayer = levels inverts all.
 template <typename T>

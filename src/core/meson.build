@@ -25,6 +25,7 @@ core_sources = files(
   # foveation
   'foveation.cpp',
   'schedule.cpp',
+  'store_summary.cpp',
 )
 
 core_deps = [zlib_dep, zstd_dep, xxhash_dep, fmt_dep, json_dep, threads_dep]

@@ -58,8 +58,10 @@ public:
     }
 
     void prepare(const NodeKey& root) {
-        loadRoot(root);
-        forwardCube<T>(options_.transform, cube_, side_, layout_.maxLayer());
+        const Dims extent = loadRoot(root);
+        // Zero padding stays zero under both transforms: only the data's cells are computed.
+        forwardCube<T>(options_.transform, cube_, side_, layout_.maxLayer(),
+                       options_.pad == PadMode::Zero ? extent : Dims{side_, side_, side_});
         writeNodes(root);
     }
 
@@ -68,14 +70,12 @@ public:
 
 private:
     // Reads the root's part of the original extent slab by slab into the cube, pads the rest,
-    // and records voxel ranges per footprint cell.
-    void loadRoot(const NodeKey& root) {
+    // and records voxel ranges per footprint cell. Returns the size of that part.
+    Dims loadRoot(const NodeKey& root) {
         const Dims& dims = layout_.dims();
         const Dims origin{root.x * side_, root.y * side_, root.z * side_};
         Dims size;
         for (int a = 0; a < 3; ++a) size[a] = std::min(side_, dims[a] - origin[a]);
-        if (options_.pad == PadMode::Zero || size != Dims{side_, side_, side_})
-            std::fill(cube_.begin(), cube_.end(), T{0});
         ranges_.reset(side_ / cell_);
 
         const int64_t slice = size[0] * size[1];
@@ -107,10 +107,27 @@ private:
                 }
             report_.originalVoxels += nz * slice;
         }
-        if (options_.pad == PadMode::Edge) replicateEdges(size);
+        if (options_.pad == PadMode::Edge)
+            replicateEdges(size);
+        else
+            zeroOutside(size);
         const auto [lo, hi] = ranges_.range(0, 0, 0, side_ / cell_);
         valueMin_ = std::min(valueMin_, lo);
         valueMax_ = std::max(valueMax_, hi);
+        return size;
+    }
+
+    // The cube is reused across roots: clear what the data did not overwrite.
+    void zeroOutside(const Dims& size) {
+        for (int64_t z = 0; z < size[2]; ++z) {
+            for (int64_t y = 0; y < size[1]; ++y) {
+                T* row = cube_.data() + (z * side_ + y) * side_;
+                std::fill(row + size[0], row + side_, T{0});
+            }
+            std::fill(cube_.data() + (z * side_ + size[1]) * side_,
+                      cube_.data() + (z + 1) * side_ * side_, T{0});
+        }
+        std::fill(cube_.data() + size[2] * side_ * side_, cube_.data() + cube_.size(), T{0});
     }
 
     void replicateEdges(const Dims& size) {
@@ -140,6 +157,18 @@ private:
                     for (int32_t x = 0; x < n; ++x) {
                         const NodeKey local{level, x, y, z};
                         const NodeKey global{level, root.x * n + x, root.y * n + y, root.z * n + z};
+                        const int64_t index = layout_.indexOf(global);
+                        if (!layout_.touchesVolume(global) && options_.pad == PadMode::Zero) {
+                            // All padding, all zero: the code is the same for every such node.
+                            const auto& code = zeroCode(global, level);
+                            writer_.addNode(index, options_.codec, code,
+                                            static_cast<uint8_t>(NodeFlag::AllZero) |
+                                                static_cast<uint8_t>(NodeFlag::Outside),
+                                            0, 0);
+                            ++report_.allZeroNodes;
+                            report_.bytesPerLevel[static_cast<size_t>(level + 1)] += code.size();
+                            continue;
+                        }
                         const size_t count = static_cast<size_t>(layout_.coefficientsIn(global));
                         std::span<T> coefficients(node_.data(), count);
                         gatherNode<T>(cube_, side_, levels, k, local, coefficients);
@@ -164,6 +193,18 @@ private:
         }
     }
 
+    const std::vector<uint8_t>& zeroCode(const NodeKey& key, int level) {
+        std::vector<uint8_t>& code = zeroCodes_[level == kAverageLevel ? 0 : 1 + level];
+        if (code.empty()) {
+            std::fill(node_.begin(), node_.end(), T{0});
+            encodeNode(
+                options_.codec, NodeShape{layout_.k(), layout_.blocksIn(key), level},
+                std::span<const T>(node_.data(), static_cast<size_t>(layout_.coefficientsIn(key))),
+                code);
+        }
+        return code;
+    }
+
     VolumeSource& source_;
     const Layout& layout_;
     const PrepOptions& options_;
@@ -176,6 +217,7 @@ private:
     std::vector<T> node_;
     std::vector<uint8_t> code_;
     RangeGrid ranges_;
+    std::array<std::vector<uint8_t>, kMaxLayers + 1> zeroCodes_; // per level, made on first use
     int32_t valueMin_ = std::numeric_limits<int32_t>::max();
     int32_t valueMax_ = std::numeric_limits<int32_t>::min();
 };

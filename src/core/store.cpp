@@ -33,7 +33,26 @@ Store Store::open(const std::string& path) {
     ::close(fd);
     if (map == MAP_FAILED) fail("{}: cannot map: {}", path, std::strerror(errno));
     store.map_ = static_cast<const uint8_t*>(map);
+    store.mapped_ = true;
+    store.parse();
+    return store;
+}
 
+Store Store::view(std::span<const uint8_t> bytes, const std::string& name) {
+    Store store;
+    store.path_ = name;
+    store.map_ = bytes.data();
+    store.size_ = bytes.size();
+    store.parse();
+    return store;
+}
+
+void Store::parse() {
+    Store& store = *this;
+    const std::string& path = path_;
+    if (store.size_ < kHeaderSize)
+        fail("{}: truncated: {} bytes, shorter than the {}-byte store header", path, store.size_,
+             kHeaderSize);
     StoreHeader& h = store.header_;
     h = decodeHeader(std::span<const uint8_t>(store.map_, kHeaderSize), path);
     if (h.fileSize != store.size_)
@@ -58,7 +77,6 @@ Store Store::open(const std::string& path) {
             fail("{}: node {} lies outside the node data", path, i);
         if (!codecFromName(codecName(e.codec))) fail("{}: node {} has unknown codec", path, i);
     }
-    return store;
 }
 
 Store::Store(Store&& other) noexcept {
@@ -67,8 +85,9 @@ Store::Store(Store&& other) noexcept {
 
 Store& Store::operator=(Store&& other) noexcept {
     if (this != &other) {
-        if (map_) ::munmap(const_cast<uint8_t*>(map_), size_);
+        if (mapped_) ::munmap(const_cast<uint8_t*>(map_), size_);
         path_ = std::move(other.path_);
+        mapped_ = std::exchange(other.mapped_, false);
         map_ = std::exchange(other.map_, nullptr);
         size_ = std::exchange(other.size_, 0);
         header_ = std::move(other.header_);
@@ -79,7 +98,7 @@ Store& Store::operator=(Store&& other) noexcept {
 }
 
 Store::~Store() {
-    if (map_) ::munmap(const_cast<uint8_t*>(map_), size_);
+    if (mapped_) ::munmap(const_cast<uint8_t*>(map_), size_);
 }
 
 std::span<const uint8_t> Store::code(int64_t index) const {

@@ -16,6 +16,9 @@ class Store {
 public:
     // Throws Error naming the file and the problem (missing, truncated, corrupt, wrong version).
     static Store open(const std::string& path);
+    // The same checks over bytes already in memory, which must outlive the Store (fuzzing,
+    // tests); `name` prefixes errors.
+    static Store view(std::span<const uint8_t> bytes, const std::string& name);
     Store(Store&& other) noexcept;
     Store& operator=(Store&& other) noexcept;
     Store(const Store&) = delete;
@@ -40,11 +43,13 @@ public:
 
 private:
     Store() = default;
+    void parse(); // checks header, index and bounds of map_[0, size_)
     template <typename T> void decodeAs(int64_t index, std::span<T> out) const;
 
     std::string path_;
     const uint8_t* map_ = nullptr;
     uint64_t size_ = 0;
+    bool mapped_ = false; // map_ is our mmap, to unmap
     StoreHeader header_;
     Layout layout_;
     std::vector<IndexEntry> index_;

@@ -1,0 +1,44 @@
+#include "cli_util.h"
+
+#include "error.h"
+
+#include <charconv>
+#include <fmt/core.h>
+#include <sys/resource.h>
+
+namespace fovea::apps {
+
+std::array<int64_t, 3> parseTriple(std::string_view text, std::string_view what) {
+    std::array<int64_t, 3> out{};
+    size_t pos = 0;
+    for (int a = 0; a < 3; ++a) {
+        const size_t end = a < 2 ? text.find(',', pos) : text.size();
+        if (end == std::string_view::npos)
+            fail("{} '{}': expected three integers X,Y,Z", what, text);
+        const std::string_view part = text.substr(pos, end - pos);
+        const auto [ptr, ec] = std::from_chars(part.data(), part.data() + part.size(), out[a]);
+        if (ec != std::errc{} || ptr != part.data() + part.size() || part.empty())
+            fail("{} '{}': expected three integers X,Y,Z", what, text);
+        pos = end + 1;
+    }
+    return out;
+}
+
+std::string humanBytes(uint64_t bytes) {
+    const char* units[] = {"B", "KiB", "MiB", "GiB", "TiB"};
+    double value = static_cast<double>(bytes);
+    int unit = 0;
+    while (value >= 1024.0 && unit < 4) {
+        value /= 1024.0;
+        ++unit;
+    }
+    return unit == 0 ? fmt::format("{} B", bytes) : fmt::format("{:.2f} {}", value, units[unit]);
+}
+
+uint64_t peakRssBytes() {
+    struct rusage usage {};
+    ::getrusage(RUSAGE_SELF, &usage);
+    return static_cast<uint64_t>(usage.ru_maxrss) * 1024; // Linux reports KiB
+}
+
+} // namespace fovea::apps

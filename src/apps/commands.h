@@ -1,0 +1,22 @@
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace fovea::apps {
+
+// A subcommand of `fovea`: its CLI11 node and what runs when it was chosen. run() returns the
+// exit status; it throws fovea::Error for a failure a user can act on.
+struct Command {
+    CLI::App* app = nullptr;
+    std::function<int()> run;
+};
+
+Command addPrepCommand(CLI::App& fovea);
+Command addInfoCommand(CLI::App& fovea);
+Command addPlanCommand(CLI::App& fovea);
+Command addExportCommand(CLI::App& fovea);
+Command addValidateCommand(CLI::App& fovea);
+Command addPhantomCommand(CLI::App& fovea);
+
+} // namespace fovea::apps
