@@ -127,21 +127,58 @@ inline void update(Cdf& d, int symbol) {
 #endif
 }
 
-// The symbol s with G(s) <= q < G(s + 1), G(16) taken as infinite.
-inline int findSymbol(const Cdf& d, int32_t q) {
+// The symbol s with G(s) <= q < G(s + 1) (G(16) = 32768), and G(s), G(s + 1): found in
+// registers, since loading single entries just after update() stored the vector would stall.
+struct Found {
+    int symbol;
+    uint32_t lo, hi;
+};
+inline Found findSymbol(const Cdf& d, int32_t q) {
 #if defined(__SSE2__)
     const __m128i qv = _mm_set1_epi16(static_cast<int16_t>(q));
     const auto* f = reinterpret_cast<const __m128i*>(d.f);
-    const __m128i above0 = _mm_cmpgt_epi16(_mm_add_epi16(_mm_loadu_si128(f), lanes(0)), qv);
-    const __m128i above1 = _mm_cmpgt_epi16(_mm_add_epi16(_mm_loadu_si128(f + 1), lanes(8)), qv);
+    const __m128i g0 = _mm_add_epi16(_mm_loadu_si128(f), lanes(0));
+    const __m128i g1 = _mm_add_epi16(_mm_loadu_si128(f + 1), lanes(8));
+    const __m128i above0 = _mm_cmpgt_epi16(g0, qv), above1 = _mm_cmpgt_epi16(g1, qv);
     const auto mask = static_cast<unsigned>(_mm_movemask_epi8(_mm_packs_epi16(above0, above1)));
-    return std::countr_zero(mask | 0x10000u) - 1;
+    // G(s) is the largest G not above q, G(s + 1) the smallest above (32767 standing for none).
+    const __m128i none = _mm_set1_epi16(32767);
+    __m128i lo = _mm_max_epi16(_mm_andnot_si128(above0, g0), _mm_andnot_si128(above1, g1));
+    __m128i hi = _mm_min_epi16(
+        _mm_or_si128(_mm_and_si128(above0, g0), _mm_andnot_si128(above0, none)),
+        _mm_or_si128(_mm_and_si128(above1, g1), _mm_andnot_si128(above1, none)));
+    lo = _mm_max_epi16(lo, _mm_shuffle_epi32(lo, _MM_SHUFFLE(1, 0, 3, 2)));
+    hi = _mm_min_epi16(hi, _mm_shuffle_epi32(hi, _MM_SHUFFLE(1, 0, 3, 2)));
+    lo = _mm_max_epi16(lo, _mm_shuffle_epi32(lo, _MM_SHUFFLE(2, 3, 0, 1)));
+    hi = _mm_min_epi16(hi, _mm_shuffle_epi32(hi, _MM_SHUFFLE(2, 3, 0, 1)));
+    lo = _mm_max_epi16(lo, _mm_shufflelo_epi16(lo, _MM_SHUFFLE(2, 3, 0, 1)));
+    hi = _mm_min_epi16(hi, _mm_shufflelo_epi16(hi, _MM_SHUFFLE(2, 3, 0, 1)));
+    const int symbol = std::countr_zero(mask | 0x10000u) - 1;
+    const auto loValue = static_cast<uint32_t>(_mm_cvtsi128_si32(lo) & 0xFFFF);
+    const auto hiValue = static_cast<uint32_t>(_mm_cvtsi128_si32(hi) & 0xFFFF);
+    return {symbol, loValue, symbol == kSymbols - 1 ? 32768u : hiValue};
 #else
     int symbol = 0;
     for (int i = 1; i < kSymbols; ++i) symbol += d.f[i] + i <= q;
-    return symbol;
+    const auto lo = static_cast<uint32_t>(symbol == 0 ? 0 : d.f[symbol] + symbol);
+    const auto hi =
+        static_cast<uint32_t>(symbol == kSymbols - 1 ? 32768 : d.f[symbol + 1] + symbol + 1);
+    return {symbol, lo, hi};
 #endif
 }
+
+// Distribution updates lag one symbol behind: the update after a symbol is applied only once
+// the next symbol has been found, so that finding a symbol does not wait for the previous update
+// to be stored when consecutive symbols share a distribution (encoder and decoder alike).
+struct LaggedUpdate {
+    Cdf* cdf = nullptr;
+    int symbol = 0;
+    void push(Cdf& d, int s) {
+        if (cdf) update(*cdf, symbol);
+        cdf = &d;
+        symbol = s;
+    }
+};
 
 // ---- context layout -----------------------------------------------------------------------
 
@@ -149,17 +186,16 @@ constexpr int kMaxSide = 64;     // largest block side k
 constexpr int kClasses = 8;      // 0 = average block, 1..7 = detail subband
 constexpr int kActivity = 16;    // activity classes
 constexpr int kSigns = 16;       // sign contexts
-constexpr int kTokenExponents = 14; // tokens 1..14 are exponents 0..13; token 15 escapes
 constexpr int kEscapeBins = 4;   // escape unary bins with their own context; later ones share
-constexpr int kMantissaExponents = 13; // mantissa contexts by exponent 0..12, later ones share
-constexpr int kMantissaBits = 2; // mantissa bits coded with contexts
+constexpr int kMantissaExponents = 13; // mantissa contexts by exponent 2..12, later ones share
+constexpr int kBypassChunk = 15; // bypass bits go in chunks of at most this many
 
 constexpr int kBlockBase = 0;
 constexpr int kSignBase = kBlockBase + kClasses;
 constexpr int kEscapeBase = kSignBase + kClasses * kSigns;
-constexpr int kMantissaBase = kEscapeBase + kClasses * kEscapeBins;
-constexpr int kBins =
-    kMantissaBase + kClasses * (kActivity / 2) * kMantissaExponents * kMantissaBits;
+constexpr int kTopBase = kEscapeBase + kClasses * kEscapeBins;
+constexpr int kMantissaBase = kTopBase + kClasses;
+constexpr int kBins = kMantissaBase + kClasses * (kActivity / 2) * kMantissaExponents;
 constexpr int kCdfs = kClasses * kActivity;
 static_assert(kBins == kContextInitBins && kCdfs == kContextInitCdfs,
               "codec_context_init.h does not match the context layout: regenerate it");
@@ -218,147 +254,154 @@ inline int32_t clampForContext(int64_t v) {
     return static_cast<int32_t>(std::clamp<int64_t>(v, -kClampLimit, kClampLimit));
 }
 
-// ---- range coder --------------------------------------------------------------------------
+// ---- rANS coder ---------------------------------------------------------------------------
 
-constexpr uint32_t kTop = 1u << 24;
+// Two interleaved rANS states ("lanes": coefficients at even x use lane 0, odd x lane 1, so that
+// the two decoding chains overlap in the CPU), each 32-bit in [2^16, 2^32), renormalized by
+// 16-bit words of one shared stream. A decision is a slot range [start, start + freq) out of
+// 2^bits; decoding is division-free:
+//   slot = x mod 2^bits, x = freq · (x >> bits) + slot - start, then x = x·2^16 + word if x < 2^16.
+constexpr uint32_t kRansLow = 1u << 16;
+constexpr int kLanes = 2;
 
-class RangeEncoder {
-public:
-    static constexpr bool kDecodes = false;
-    explicit RangeEncoder(std::vector<uint8_t>& out) : out_(&out) {}
-
-    int bit(Bin& b, int bit) {
-        const uint32_t bound = (range_ >> 16) * probability(b);
-        if (bit) {
-            range_ = bound;
-        } else {
-            low_ += bound;
-            range_ -= bound;
-        }
-        update(b, bit);
-        normalize();
-        return bit;
-    }
-    int bypass(int bit) {
-        range_ >>= 1;
-        if (bit) low_ += range_;
-        normalize();
-        return bit;
-    }
-    int symbol(Cdf& d, int symbol) {
-        const uint32_t r = range_ >> 15;
-        const uint32_t lo = symbol == 0 ? 0 : r * static_cast<uint32_t>(d.f[symbol] + symbol);
-        const uint32_t hi = symbol == kSymbols - 1
-                                ? range_
-                                : r * static_cast<uint32_t>(d.f[symbol + 1] + symbol + 1);
-        low_ += lo;
-        range_ = hi - lo;
-        update(d, symbol);
-        normalize();
-        return symbol;
-    }
-    void finish() {
-        for (int i = 0; i < 5; ++i) shiftLow();
-    }
-
-private:
-    void normalize() {
-        while (range_ < kTop) {
-            range_ <<= 8;
-            shiftLow();
-        }
-    }
-    void shiftLow() {
-        if (static_cast<uint32_t>(low_) < 0xFF000000u || (low_ >> 32) != 0) {
-            const auto carry = static_cast<uint8_t>(low_ >> 32);
-            uint8_t byte = cache_;
-            do {
-                if (skipFirst_)
-                    skipFirst_ = false; // LZMA's first byte, always zero
-                else
-                    out_->push_back(static_cast<uint8_t>(byte + carry));
-                byte = 0xFF;
-            } while (--pending_ != 0);
-            cache_ = static_cast<uint8_t>(low_ >> 24);
-        }
-        ++pending_;
-        low_ = (low_ & 0x00FFFFFFu) << 8;
-    }
-
-    std::vector<uint8_t>* out_;
-    uint64_t low_ = 0;
-    uint32_t range_ = 0xFFFFFFFFu;
-    uint8_t cache_ = 0;
-    uint64_t pending_ = 1;
-    bool skipFirst_ = true;
+struct RansDecision {
+    uint16_t start;
+    uint16_t freq;
+    uint8_t bits; // 15 (distributions), 16 (binary) or 1..15 (bypass bits, freq 1)
+    uint8_t lane;
 };
 
-class RangeDecoder {
+// rANS codes last in, first out: the models run forward and leave their decisions in a buffer,
+// and finish() codes them backward, so that the decoder meets them forward.
+class RansEncoder {
 public:
-    static constexpr bool kDecodes = true;
-    explicit RangeDecoder(std::span<const uint8_t> code) : data_(code.data()), size_(code.size()) {
-        for (int i = 0; i < 4; ++i) code_ = (code_ << 8) | next();
-        if (code_ == 0xFFFFFFFFu) fail("context code: invalid start");
+    static constexpr bool kDecodes = false;
+    RansEncoder(std::vector<uint8_t>& out, std::vector<RansDecision>& decisions,
+                std::vector<uint16_t>& words)
+        : out_(&out), decisions_(&decisions), words_(&words) {
+        decisions_->clear();
     }
 
-    int bit(Bin& b, int /*unused*/ = 0) {
-        const uint32_t bound = (range_ >> 16) * probability(b);
-        // Branch-free: the bit is as good as random to a branch predictor.
-        const uint32_t one = 0 - static_cast<uint32_t>(code_ < bound);
-        range_ = (bound & one) | ((range_ - bound) & ~one);
-        code_ -= bound & ~one;
-        const int bit = static_cast<int>(one & 1);
+    template <int Lane> int bit(Bin& b, int bit) {
+        const auto p = static_cast<uint16_t>(probability(b));
+        decisions_->push_back(bit ? RansDecision{0, p, 16, Lane}
+                                  : RansDecision{p, static_cast<uint16_t>(65536 - p), 16, Lane});
         update(b, bit);
-        normalize();
         return bit;
     }
-    int bypass(int /*unused*/ = 0) {
-        range_ >>= 1;
-        const int bit = code_ >= range_;
-        if (bit) code_ -= range_;
-        normalize();
-        return bit;
+    template <int Lane> uint32_t bypass(int bits, uint32_t value) {
+        decisions_->push_back(
+            RansDecision{static_cast<uint16_t>(value), 1, static_cast<uint8_t>(bits), Lane});
+        return value;
     }
-    int symbol(Cdf& d, int /*unused*/ = 0) {
-        // code < range always holds (also on hostile input), so q <= 32768 + 32768 / r.
-        const uint32_t r = range_ >> 15;
-        const auto q = static_cast<int32_t>(std::min<uint32_t>(code_ / r, 32767));
-        const int symbol = findSymbol(d, q);
-        const uint32_t lo = symbol == 0 ? 0 : r * static_cast<uint32_t>(d.f[symbol] + symbol);
-        const uint32_t hi = symbol == kSymbols - 1
-                                ? range_
-                                : r * static_cast<uint32_t>(d.f[symbol + 1] + symbol + 1);
-        code_ -= lo;
-        range_ = hi - lo;
-        update(d, symbol);
-        normalize();
+    template <int Lane> int symbol(Cdf& d, int symbol) {
+        const auto lo = static_cast<uint32_t>(symbol == 0 ? 0 : d.f[symbol] + symbol);
+        const auto hi =
+            static_cast<uint32_t>(symbol == kSymbols - 1 ? 32768 : d.f[symbol + 1] + symbol + 1);
+        decisions_->push_back(
+            RansDecision{static_cast<uint16_t>(lo), static_cast<uint16_t>(hi - lo), 15, Lane});
+        lag_.push(d, symbol);
         return symbol;
     }
-    void finish() const {
-        if (overrun_ != 0) fail("context code: truncated ({} bytes)", size_);
-        if (pos_ != size_) fail("context code: {} bytes follow the code", size_ - pos_);
-        if (code_ != 0) fail("context code: corrupt (final state {:#x})", code_);
+    // Appends the two final states (4 bytes each, big-endian), then the words in the order the
+    // decoder reads them (the reverse of their making).
+    void finish() {
+        words_->clear();
+        uint32_t x[kLanes] = {kRansLow, kRansLow};
+        for (auto it = decisions_->rbegin(); it != decisions_->rend(); ++it) {
+            uint32_t& state = x[it->lane];
+            const uint32_t freq = it->freq;
+            if (state >= (freq << (32 - it->bits))) {
+                words_->push_back(static_cast<uint16_t>(state));
+                state >>= 16;
+            }
+            state = ((state / freq) << it->bits) + state % freq + it->start;
+        }
+        for (const uint32_t state : x)
+            for (int shift = 24; shift >= 0; shift -= 8)
+                out_->push_back(static_cast<uint8_t>(state >> shift));
+        for (auto it = words_->rbegin(); it != words_->rend(); ++it) {
+            out_->push_back(static_cast<uint8_t>(*it >> 8));
+            out_->push_back(static_cast<uint8_t>(*it));
+        }
     }
 
 private:
-    void normalize() {
-        while (range_ < kTop) {
-            range_ <<= 8;
-            code_ = (code_ << 8) | next();
+    std::vector<uint8_t>* out_;
+    std::vector<RansDecision>* decisions_;
+    std::vector<uint16_t>* words_;
+    LaggedUpdate lag_;
+};
+
+class RansDecoder {
+public:
+    static constexpr bool kDecodes = true;
+    explicit RansDecoder(std::span<const uint8_t> code) : data_(code.data()), size_(code.size()) {
+        if (size_ < 4 * kLanes) fail("context code: truncated ({} bytes)", size_ + 1);
+        for (int lane = 0; lane < kLanes; ++lane) {
+            const uint8_t* b = data_ + 4 * lane;
+            x_[lane] = uint32_t{b[0]} << 24 | uint32_t{b[1]} << 16 | uint32_t{b[2]} << 8 | b[3];
+            if (x_[lane] < kRansLow) fail("context code: invalid start state");
         }
+        pos_ = 4 * kLanes;
     }
-    uint32_t next() {
-        if (pos_ < size_) return data_[pos_++];
-        ++overrun_;
-        return 0;
+
+    template <int Lane> int bit(Bin& b, int /*unused*/ = 0) {
+        uint32_t& x = x_[Lane];
+        const uint32_t p = probability(b);
+        const uint32_t slot = x & 0xFFFF;
+        const int bit = slot < p;
+        const uint32_t freq = bit ? p : 65536 - p;
+        const uint32_t start = bit ? 0 : p;
+        x = freq * (x >> 16) + slot - start;
+        normalize(x);
+        update(b, bit);
+        return bit;
+    }
+    template <int Lane> uint32_t bypass(int bits, uint32_t /*unused*/ = 0) {
+        uint32_t& x = x_[Lane];
+        const uint32_t value = x & ((1u << bits) - 1);
+        x >>= bits;
+        normalize(x);
+        return value;
+    }
+    template <int Lane> int symbol(Cdf& d, int /*unused*/ = 0) {
+        uint32_t& x = x_[Lane];
+        const auto slot = static_cast<int32_t>(x & 0x7FFF);
+        const Found found = findSymbol(d, slot);
+        x = (found.hi - found.lo) * (x >> 15) + static_cast<uint32_t>(slot) - found.lo;
+        normalize(x);
+        lag_.push(d, found.symbol);
+        return found.symbol;
+    }
+    // A code that decoded in full returns to the encoder's initial states with no byte left.
+    void finish() const {
+        if (overrun_) fail("context code: truncated ({} bytes)", size_ + 1);
+        if (pos_ != size_) fail("context code: {} bytes follow the code", size_ - pos_);
+        for (const uint32_t x : x_)
+            if (x != kRansLow) fail("context code: corrupt (final state {:#x})", x);
+    }
+
+private:
+    void normalize(uint32_t& x) {
+        if (x < kRansLow) {
+            uint32_t word = 0;
+            if (pos_ + 2 <= size_) {
+                word = uint32_t{data_[pos_]} << 8 | data_[pos_ + 1];
+                pos_ += 2;
+            } else {
+                overrun_ = true;
+            }
+            x = (x << 16) | word;
+        }
     }
 
     const uint8_t* data_;
     size_t size_;
     size_t pos_ = 0;
-    size_t overrun_ = 0;
-    uint32_t code_ = 0;
-    uint32_t range_ = 0xFFFFFFFFu;
+    uint32_t x_[kLanes] = {};
+    bool overrun_ = false;
+    LaggedUpdate lag_;
 };
 
 // Counts decisions for the initial-state table; codes nothing.
@@ -367,18 +410,18 @@ public:
     static constexpr bool kDecodes = false;
     Trainer(ContextTrainingCounts& counts, const Bin* bins, const Cdf* cdfs)
         : counts_(&counts), bins_(bins), cdfs_(cdfs) {}
-    int bit(Bin& b, int bit) {
+    template <int Lane> int bit(Bin& b, int bit) {
         const auto index = static_cast<size_t>(&b - bins_);
         counts_->ones[index] += static_cast<uint64_t>(bit);
         counts_->total[index] += 1;
         update(b, bit);
         return bit;
     }
-    int bypass(int bit) { return bit; }
-    int symbol(Cdf& d, int symbol) {
+    template <int Lane> uint32_t bypass(int /*bits*/, uint32_t value) { return value; }
+    template <int Lane> int symbol(Cdf& d, int symbol) {
         const auto index = static_cast<size_t>(&d - cdfs_);
         counts_->symbols[index * kSymbols + static_cast<size_t>(symbol)] += 1;
-        update(d, symbol);
+        lag_.push(d, symbol);
         return symbol;
     }
     void finish() {}
@@ -387,6 +430,7 @@ private:
     ContextTrainingCounts* counts_;
     const Bin* bins_;
     const Cdf* cdfs_;
+    LaggedUpdate lag_;
 };
 
 // ---- per-thread state, reused from node to node -------------------------------------------
@@ -402,6 +446,8 @@ struct Scratch {
     std::array<Cdf, kCdfs> cdfs{};
     std::array<Bin, kBins> initialBins{};
     std::array<Cdf, kCdfs> initialCdfs{};
+    std::vector<RansDecision> decisions; // the encoder's, of one node
+    std::vector<uint16_t> words;         // the encoder's output words, of one node
 
     Scratch() {
         for (int i = 0; i < kBins; ++i) {
@@ -457,52 +503,73 @@ void checkShape(const NodeShape& shape, size_t count) {
 
 template <typename T> constexpr int kMaxExponent = sizeof(T) * 8 - 1;
 
+// The token of v: 0 for zero, 1 for |v| = 1, 2e + (the bit below the leading one) for
+// e = ⌊log2 |v|⌋ in 1..6, 14 for e = 7, 15 for e >= 8.
+constexpr int kTokenExponent7 = 14, kTokenEscape = 15;
 inline int tokenOf(int64_t v) {
     if (v == 0) return 0;
     const uint64_t m = v < 0 ? 0 - static_cast<uint64_t>(v) : static_cast<uint64_t>(v);
-    return 1 + std::min(static_cast<int>(std::bit_width(m)) - 1, kTokenExponents);
+    const int e = static_cast<int>(std::bit_width(m)) - 1;
+    if (e == 0) return 1;
+    if (e <= 6) return 2 * e + static_cast<int>((m >> (e - 1)) & 1);
+    return e == 7 ? kTokenExponent7 : kTokenEscape;
 }
 
-// Codes what follows a nonzero token: the escaped exponent, the sign and the mantissa. Returns
-// v when encoding, the decoded value when decoding (refused when it does not fit T).
-template <class Coder, typename T>
+// Codes what follows a nonzero token: the sign, the escaped exponent, and the bits below the
+// leading one that the token leaves out. Returns v when encoding, the decoded value when
+// decoding (refused when it does not fit T).
+template <int Lane, class Coder, typename T>
 int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign, int64_t v) {
     uint64_t m = 0;
-    int e = token - 1;
-    if constexpr (!Coder::kDecodes) {
-        m = v < 0 ? 0 - static_cast<uint64_t>(v) : static_cast<uint64_t>(v);
-        e = static_cast<int>(std::bit_width(m)) - 1;
-    }
-    if (token == kSymbols - 1) {
-        Bin* escape = bins + kEscapeBase + cls * kEscapeBins;
-        int i = kTokenExponents;
-        while (i < 63 && rc.bit(escape[std::min(i - kTokenExponents, kEscapeBins - 1)], i < e)) {
-            ++i;
-            if constexpr (Coder::kDecodes) {
-                if (i > kMaxExponent<T>)
-                    fail("context code: a value of 2^{} or more does not fit {}-bit coefficients",
-                         i, sizeof(T) * 8);
-            }
-        }
-        e = i;
-    }
-    if constexpr (Coder::kDecodes) {
-        if (e > kMaxExponent<T>)
-            fail("context code: a value of 2^{} or more does not fit {}-bit coefficients", e,
-                 sizeof(T) * 8);
-    }
-    const int negative = rc.bit(bins[kSignBase + cls * kSigns + sign], v < 0);
-    Bin* mantissa =
-        bins + kMantissaBase +
-        ((cls * (kActivity / 2) + act / 2) * kMantissaExponents +
-         std::min(e, kMantissaExponents - 1)) *
-            kMantissaBits;
+    if constexpr (!Coder::kDecodes) m = v < 0 ? 0 - static_cast<uint64_t>(v) : static_cast<uint64_t>(v);
+    const int negative = rc.template bit<Lane>(bins[kSignBase + cls * kSigns + sign], v < 0);
     uint64_t mag = 1;
-    int pos = e - 1;
-    for (int n = 0; n < kMantissaBits && pos >= 0; ++n, --pos)
-        mag = (mag << 1) | static_cast<uint64_t>(rc.bit(mantissa[n], (m >> pos) & 1));
-    for (; pos >= 0; --pos)
-        mag = (mag << 1) | static_cast<uint64_t>(rc.bypass((m >> pos) & 1));
+    int e = 0; // bits of m below its leading one, and of them, those still to code
+    int rest = 0;
+    if (token < kTokenExponent7) {
+        e = token >> 1;
+        if (e > 0) {
+            mag = 2 | static_cast<uint64_t>(token & 1);
+            rest = e - 1;
+        }
+    } else {
+        e = 7;
+        if (token == kTokenEscape) {
+            if constexpr (!Coder::kDecodes) e = static_cast<int>(std::bit_width(m)) - 1;
+            Bin* escape = bins + kEscapeBase + cls * kEscapeBins;
+            int i = 8;
+            while (i < 63 && rc.template bit<Lane>(escape[std::min(i - 8, kEscapeBins - 1)], i < e)) {
+                ++i;
+                if constexpr (Coder::kDecodes) {
+                    if (i > kMaxExponent<T>)
+                        fail("context code: a value of 2^{} or more does not fit {}-bit "
+                             "coefficients",
+                             i, sizeof(T) * 8);
+                }
+            }
+            e = i;
+        }
+        if constexpr (Coder::kDecodes) {
+            if (e > kMaxExponent<T>)
+                fail("context code: a value of 2^{} or more does not fit {}-bit coefficients", e,
+                     sizeof(T) * 8);
+        }
+        mag = 2 | static_cast<uint64_t>(rc.template bit<Lane>(bins[kTopBase + cls], (m >> (e - 1)) & 1));
+        rest = e - 1;
+    }
+    if (rest > 0) {
+        // The next bit with a context, the others bypass, high to low.
+        Bin& next = bins[kMantissaBase + (cls * (kActivity / 2) + act / 2) * kMantissaExponents +
+                         std::min(e, kMantissaExponents - 1)];
+        --rest;
+        mag = (mag << 1) | static_cast<uint64_t>(rc.template bit<Lane>(next, (m >> rest) & 1));
+        while (rest > 0) {
+            const int n = std::min(rest, kBypassChunk);
+            rest -= n;
+            const auto chunk = static_cast<uint32_t>((m >> rest) & ((uint64_t{1} << n) - 1));
+            mag = (mag << n) | rc.template bypass<Lane>(n, chunk);
+        }
+    }
     if constexpr (Coder::kDecodes) {
         const auto limit = static_cast<uint64_t>(std::numeric_limits<T>::max());
         if (negative ? mag > limit + 1 : mag > limit)
@@ -512,80 +579,108 @@ int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign,
     return negative ? static_cast<int64_t>(0 - mag) : static_cast<int64_t>(mag);
 }
 
-template <class Coder, typename T>
-void codeAverageBlock(Coder& coder, Scratch& s, const T* in, T* out) {
-    Coder rc = coder;
-    const int k = s.k;
+// One average-block value at padded index i, output index j; returns its residual.
+template <int Lane, class Coder, typename T>
+void codeAverage(Coder& rc, Scratch& s, size_t i, bool interior, const T* in, T* out, size_t j) {
     const auto P = static_cast<ptrdiff_t>(s.pitch), PP = P * P;
     int32_t* c = s.values.data();
     int64_t* avg = s.averages.data();
-    Bin* bins = s.bins.data();
+    // Lorenzo: the trilinear extrapolation from the 7 causal cube corners, clamped to the 3 face
+    // neighbours inside the block (the zero border makes it a 2D or 1D predictor there).
+    const int64_t a = avg[i - 1], b = avg[i - P], d = avg[i - PP];
+    const uint64_t sum = static_cast<uint64_t>(a) + static_cast<uint64_t>(b) +
+                         static_cast<uint64_t>(d) - static_cast<uint64_t>(avg[i - P - 1]) -
+                         static_cast<uint64_t>(avg[i - PP - 1]) -
+                         static_cast<uint64_t>(avg[i - PP - P]) +
+                         static_cast<uint64_t>(avg[i - PP - P - 1]);
+    int64_t prediction = static_cast<int64_t>(sum);
+    if (interior) prediction = std::clamp(prediction, std::min({a, b, d}), std::max({a, b, d}));
+    const uint32_t activity =
+        (6 * (magnitude32(c[i - 1]) + magnitude32(c[i - P]) + magnitude32(c[i - PP])) +
+         magnitude32(c[i - P - 1]) + magnitude32(c[i - P + 1]) + magnitude32(c[i - PP - 1]) +
+         magnitude32(c[i - PP + 1]) + magnitude32(c[i - PP - P]) + magnitude32(c[i - PP + P])) >>
+        2;
+    const int act = activityClass(activity);
+    int64_t residual = 0;
+    if constexpr (!Coder::kDecodes)
+        residual =
+            static_cast<int64_t>(static_cast<uint64_t>(in[j]) - static_cast<uint64_t>(prediction));
+    const int token = rc.template symbol<Lane>(s.cdfs[static_cast<size_t>(act)], tokenOf(residual));
+    if (token != 0) {
+        const int32_t guess = c[i - 1] + c[i - P] + c[i - PP];
+        residual = codeNonzero<Lane, Coder, int64_t>(rc, s.bins.data(), 0, act, token,
+                                                    signContext(guess, activity), residual);
+    } else {
+        residual = 0;
+    }
+    const auto v =
+        static_cast<int64_t>(static_cast<uint64_t>(prediction) + static_cast<uint64_t>(residual));
+    if constexpr (Coder::kDecodes) {
+        if (v < std::numeric_limits<T>::min() || v > std::numeric_limits<T>::max())
+            fail("context code: average {} does not fit {}-bit coefficients", v, sizeof(T) * 8);
+        out[j] = static_cast<T>(v);
+    }
+    avg[i] = v;
+    c[i] = clampForContext(residual);
+}
+
+template <class Coder, typename T>
+void codeAverageBlock(Coder& coder, Scratch& s, const T* in, T* out) {
+    Coder rc = coder; // a local copy, so that the coder's state can stay in registers
+    const int k = s.k;
     for (int z = 0; z < k; ++z)
         for (int y = 0; y < k; ++y) {
             const size_t row = s.padded(0, y, z);
+            const size_t j0 = (static_cast<size_t>(z) * k + y) * k;
             for (int x = 0; x < k; ++x) {
-                const size_t i = row + static_cast<size_t>(x);
-                const size_t j = (static_cast<size_t>(z) * k + y) * k + x;
-                // Lorenzo: the trilinear extrapolation from the 7 causal cube corners, clamped to
-                // the 3 face neighbours inside the block (the zero border makes it 2D or 1D there).
-                const int64_t a = avg[i - 1], b = avg[i - P], d = avg[i - PP];
-                const uint64_t sum =
-                    static_cast<uint64_t>(a) + static_cast<uint64_t>(b) +
-                    static_cast<uint64_t>(d) - static_cast<uint64_t>(avg[i - P - 1]) -
-                    static_cast<uint64_t>(avg[i - PP - 1]) - static_cast<uint64_t>(avg[i - PP - P]) +
-                    static_cast<uint64_t>(avg[i - PP - P - 1]);
-                int64_t prediction = static_cast<int64_t>(sum);
-                if (x > 0 && y > 0 && z > 0)
-                    prediction = std::clamp(prediction, std::min({a, b, d}), std::max({a, b, d}));
-                const uint32_t activity =
-                    (6 * (magnitude32(c[i - 1]) + magnitude32(c[i - P]) + magnitude32(c[i - PP])) +
-                     magnitude32(c[i - P - 1]) + magnitude32(c[i - P + 1]) +
-                     magnitude32(c[i - PP - 1]) + magnitude32(c[i - PP + 1]) +
-                     magnitude32(c[i - PP - P]) + magnitude32(c[i - PP + P])) >>
-                    2;
-                const int act = activityClass(activity);
-                int64_t residual = 0;
-                if constexpr (!Coder::kDecodes)
-                    residual = static_cast<int64_t>(static_cast<uint64_t>(in[j]) -
-                                                    static_cast<uint64_t>(prediction));
-                const int token = rc.symbol(s.cdfs[static_cast<size_t>(act)], tokenOf(residual));
-                if (token != 0) {
-                    const int32_t guess = c[i - 1] + c[i - P] + c[i - PP];
-                    residual = codeNonzero<Coder, int64_t>(rc, bins, 0, act, token,
-                                                          signContext(guess, activity), residual);
-                } else {
-                    residual = 0;
-                }
-                const auto v = static_cast<int64_t>(static_cast<uint64_t>(prediction) +
-                                                    static_cast<uint64_t>(residual));
-                if constexpr (Coder::kDecodes) {
-                    if (v < std::numeric_limits<T>::min() || v > std::numeric_limits<T>::max())
-                        fail("context code: average {} does not fit {}-bit coefficients", v,
-                             sizeof(T) * 8);
-                    out[j] = static_cast<T>(v);
-                }
-                avg[i] = v;
-                c[i] = clampForContext(residual);
+                const bool interior = x > 0 && y > 0 && z > 0;
+                const size_t i = row + static_cast<size_t>(x), j = j0 + static_cast<size_t>(x);
+                if (x & 1)
+                    codeAverage<1, Coder, T>(rc, s, i, interior, in, out, j);
+                else
+                    codeAverage<0, Coder, T>(rc, s, i, interior, in, out, j);
             }
         }
     coder = rc;
 }
 
+// One detail coefficient; `left` and `left2` are the row's context values at x-1 and x-2.
+// Returns its context value.
+template <int Lane, class Coder, typename T>
+int32_t codeDetail(Coder& rc, Bin* bins, Cdf* cdfs, int cls, uint32_t rowActivity,
+                   int32_t rowPrediction, int32_t left, int32_t left2, const T* in, T* out,
+                   size_t j) {
+    const uint32_t activity = rowActivity >> 2;
+    const int act = activityClass(activity);
+    int64_t v = 0;
+    if constexpr (!Coder::kDecodes) v = static_cast<int64_t>(in[j]);
+    const int token = rc.template symbol<Lane>(cdfs[act], tokenOf(v));
+    if (token != 0) {
+        const int* w = kSignWeight[cls];
+        const int32_t prediction = (rowPrediction + w[0] * left + w[9] * left2) / 8;
+        v = codeNonzero<Lane, Coder, T>(rc, bins, cls, act, token,
+                                        signContext(prediction, activity), v);
+    } else {
+        v = 0;
+    }
+    if constexpr (Coder::kDecodes) out[j] = static_cast<T>(v);
+    return clampForContext(v);
+}
+
 template <class Coder, typename T>
 void codeDetailBlock(Coder& coder, Scratch& s, int block, const T* in, T* out) {
-    // A local copy, so that the coder's state stays in registers across the stores below.
-    Coder rc = coder;
+    Coder rc = coder; // a local copy, so that the coder's state can stay in registers
     const int k = s.k;
     const int cls = block + 1;
     const auto P = static_cast<ptrdiff_t>(s.pitch), PP = P * P;
     int32_t* c = s.values.data() + s.blockStride * static_cast<size_t>(block);
     Bin* bins = s.bins.data();
     Cdf* cdfs = s.cdfs.data() + cls * kActivity;
-    const uint32_t wx = (cls & 4) ? 2 : 6, wy = (cls & 2) ? 2 : 6, wz = (cls & 1) ? 2 : 6;
+    const uint32_t wy = (cls & 2) ? 2 : 6, wz = (cls & 1) ? 2 : 6;
     const int* w = kSignWeight[cls];
-    // The terms of activity and prediction from earlier rows, planes and subbands are summed for
-    // a whole row first (a loop the compiler vectorizes); only the x-1 and x-2 terms remain in
-    // the serial loop.
+    // Activity and most of the prediction come from earlier rows, planes and subbands: they are
+    // summed for a whole row first (a loop the compiler vectorizes), and the activity leaves out
+    // the row's own x-1 neighbour, so that no coefficient's context waits for the one before.
     uint32_t rowActivity[kMaxSide];
     int32_t rowPrediction[kMaxSide];
     for (int z = 0; z < k; ++z)
@@ -606,26 +701,24 @@ void codeDetailBlock(Coder& coder, Scratch& s, int block, const T* in, T* out) {
                                    w[8] * r[x - PP + P] + w[10] * r[x - 2 * P] +
                                    w[11] * r[x - 2 * PP];
             }
-            int32_t left = 0, left2 = 0; // the row's x-1 and x-2 context values
-            for (int x = 0; x < k; ++x) {
-                const uint32_t activity = (rowActivity[x] + wx * magnitude32(left)) >> 2;
-                const int act = activityClass(activity);
-                int64_t v = 0;
-                if constexpr (!Coder::kDecodes) v = static_cast<int64_t>(in[j0 + x]);
-                const int token = rc.symbol(cdfs[act], tokenOf(v));
-                if (token != 0) {
-                    const int32_t prediction = (rowPrediction[x] + w[0] * left + w[9] * left2) / 8;
-                    v = codeNonzero<Coder, T>(rc, bins, cls, act, token,
-                                              signContext(prediction, activity), v);
-                } else {
-                    v = 0;
-                }
-                if constexpr (Coder::kDecodes) out[j0 + x] = static_cast<T>(v);
-                left2 = left;
-                left = clampForContext(v);
-                r[x] = left;
-                sr[x] += magnitude32(left);
+            int32_t left = 0, left2 = 0;
+            int x = 0;
+            for (; x + 1 < k; x += 2) {
+                const size_t j = j0 + static_cast<size_t>(x);
+                const int32_t v0 = codeDetail<0, Coder, T>(rc, bins, cdfs, cls, rowActivity[x],
+                                                           rowPrediction[x], left, left2, in, out, j);
+                const int32_t v1 =
+                    codeDetail<1, Coder, T>(rc, bins, cdfs, cls, rowActivity[x + 1],
+                                            rowPrediction[x + 1], v0, left, in, out, j + 1);
+                r[x] = v0;
+                r[x + 1] = v1;
+                left2 = v0;
+                left = v1;
             }
+            if (x < k)
+                r[x] = codeDetail<0, Coder, T>(rc, bins, cdfs, cls, rowActivity[x], rowPrediction[x],
+                                               left, left2, in, out, j0 + static_cast<size_t>(x));
+            for (x = 0; x < k; ++x) sr[x] += magnitude32(r[x]);
         }
     coder = rc;
 }
@@ -640,7 +733,7 @@ void codeBlocks(Coder& rc, Scratch& s, const NodeShape& shape, const T* in, T* o
         int nonzero = 0;
         if constexpr (!Coder::kDecodes)
             nonzero = std::any_of(in + first, in + first + blockSize, [](T v) { return v != 0; });
-        if (!rc.bit(bins[kBlockBase + cls], nonzero)) {
+        if (!rc.template bit<0>(bins[kBlockBase + cls], nonzero)) {
             // Nothing coded: the block's context values are zero, its siblings unchanged.
             if constexpr (Coder::kDecodes) std::fill(out + first, out + first + blockSize, T{0});
             int32_t* c = s.values.data() + s.blockStride * static_cast<size_t>(block);
@@ -655,8 +748,8 @@ void codeBlocks(Coder& rc, Scratch& s, const NodeShape& shape, const T* in, T* o
             }
             continue;
         }
-        const T* blockIn = Coder::kDecodes ? nullptr : in + first;
-        T* blockOut = Coder::kDecodes ? out + first : nullptr;
+        const T* blockIn = in ? in + first : nullptr;
+        T* blockOut = out ? out + first : nullptr;
         if (cls == 0)
             codeAverageBlock<Coder, T>(rc, s, blockIn, blockOut);
         else
@@ -682,8 +775,8 @@ void encodeContext(const NodeShape& shape, std::span<const T> coefficients,
     Scratch& s = threadScratch();
     s.prepare(shape.k);
     s.resetModels();
-    RangeEncoder rc(out);
-    codeBlocks<RangeEncoder, T>(rc, s, shape, coefficients.data(), nullptr);
+    RansEncoder rc(out, s.decisions, s.words);
+    codeBlocks<RansEncoder, T>(rc, s, shape, coefficients.data(), nullptr);
     rc.finish();
 }
 
@@ -702,8 +795,8 @@ void decodeContext(const NodeShape& shape, std::span<const uint8_t> code,
     Scratch& s = threadScratch();
     s.prepare(shape.k);
     s.resetModels();
-    RangeDecoder rc(code.subspan(1));
-    codeBlocks<RangeDecoder, T>(rc, s, shape, nullptr, coefficients.data());
+    RansDecoder rc(code.subspan(1));
+    codeBlocks<RansDecoder, T>(rc, s, shape, nullptr, coefficients.data());
     rc.finish();
 }
 
