@@ -14,6 +14,11 @@ cxx = meson.get_compiler('cpp')
 add_project_arguments(cxx.get_supported_arguments(['-Wshadow', '-Wnon-virtual-dtor', '-Wvla']),
   language : 'cpp')
 
+# With libFuzzer every library is instrumented for coverage, not just the fuzz targets.
+if get_option('fuzzing')
+  add_project_arguments('-fsanitize=fuzzer-no-link', language : 'cpp')
+endif
+
 # Debian packages first; the wraps in subprojects/ are fallbacks for machines without them.
 zlib_dep = dependency('zlib', fallback : ['zlib', 'zlib_dep'])
 zstd_dep = dependency('libzstd', fallback : ['zstd', 'libzstd_dep'])

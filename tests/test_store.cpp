@@ -6,6 +6,8 @@
 #include "store_summary.h"
 #include "test_util.h"
 
+#include <array>
+#include <cstring>
 #include <fstream>
 #include <gtest/gtest.h>
 
@@ -260,4 +262,32 @@ TEST(Store, failedPreparationLeavesAnExistingStoreUntouched) {
     EXPECT_THROW(prepareStore(wideSource, dir.file("keep.fvs"), thesis), Error);
     EXPECT_EQ(fovea::testing::readFile(dir.file("keep.fvs")), before);
     EXPECT_FALSE(std::filesystem::exists(dir.file("keep.fvs.partial")));
+}
+
+TEST(StoreFormat, headerFieldOffsetsAreWhereTheEncoderPutsThem) {
+    StoreHeader h;
+    h.nodeCount = 0x1111;
+    h.indexOffset = 0x2222;
+    h.dataOffset = 0x3333;
+    h.fileSize = 0x4444;
+    h.indexChecksum = 0x5555;
+    std::array<uint8_t, kHeaderSize> bytes{};
+    encodeHeader(h, bytes);
+    auto at = [&](size_t offset) {
+        uint64_t v;
+        std::memcpy(&v, bytes.data() + offset, 8);
+        return v;
+    };
+    EXPECT_EQ(at(kNodeCountOffset), 0x1111u);
+    EXPECT_EQ(at(kIndexOffsetOffset), 0x2222u);
+    EXPECT_EQ(at(kDataOffsetOffset), 0x3333u);
+    EXPECT_EQ(at(kFileSizeOffset), 0x4444u);
+    EXPECT_EQ(at(kIndexChecksumOffset), 0x5555u);
+    IndexEntry e;
+    e.checksum = 0x6666;
+    std::array<uint8_t, kIndexEntrySize> entry{};
+    encodeIndexEntry(e, entry);
+    uint64_t v;
+    std::memcpy(&v, entry.data() + kEntryChecksumOffset, 8);
+    EXPECT_EQ(v, 0x6666u);
 }

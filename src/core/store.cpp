@@ -24,7 +24,7 @@ Store Store::open(const std::string& path) {
         fail("{}: cannot stat: {}", path, std::strerror(err));
     }
     store.size_ = static_cast<uint64_t>(st.st_size);
-    if (store.size_ < kHeaderSize) {
+    if (store.size_ < kHeaderSize) { // also keeps mmap from being asked for 0 bytes
         ::close(fd);
         fail("{}: truncated: {} bytes, shorter than the {}-byte store header", path, store.size_,
              kHeaderSize);
@@ -48,29 +48,27 @@ Store Store::view(std::span<const uint8_t> bytes, const std::string& name) {
 }
 
 void Store::parse() {
-    Store& store = *this;
     const std::string& path = path_;
-    if (store.size_ < kHeaderSize)
-        fail("{}: truncated: {} bytes, shorter than the {}-byte store header", path, store.size_,
+    if (size_ < kHeaderSize)
+        fail("{}: truncated: {} bytes, shorter than the {}-byte store header", path, size_,
              kHeaderSize);
-    StoreHeader& h = store.header_;
-    h = decodeHeader(std::span<const uint8_t>(store.map_, kHeaderSize), path);
-    if (h.fileSize != store.size_)
+    StoreHeader& h = header_;
+    h = decodeHeader(std::span<const uint8_t>(map_, kHeaderSize), path);
+    if (h.fileSize != size_)
         fail("{}: truncated or extended: the header says {} bytes, the file has {}", path,
-             h.fileSize, store.size_);
-    store.layout_ = layoutOf(h, path);
+             h.fileSize, size_);
+    layout_ = layoutOf(h, path);
     const uint64_t indexBytes = static_cast<uint64_t>(h.nodeCount) * kIndexEntrySize;
-    if (h.indexOffset < kHeaderSize || h.indexOffset > store.size_ ||
-        indexBytes > store.size_ - h.indexOffset)
+    if (h.indexOffset < kHeaderSize || h.indexOffset > size_ || indexBytes > size_ - h.indexOffset)
         fail("{}: index lies outside the file", path);
-    if (h.dataOffset > store.size_ || h.dataSize > store.size_ - h.dataOffset)
+    if (h.dataOffset > size_ || h.dataSize > size_ - h.dataOffset)
         fail("{}: node data lies outside the file", path);
-    const std::span<const uint8_t> index(store.map_ + h.indexOffset, indexBytes);
+    const std::span<const uint8_t> index(map_ + h.indexOffset, indexBytes);
     if (checksum(index) != h.indexChecksum)
         fail("{}: index checksum mismatch: the store is corrupt", path);
-    store.index_.resize(static_cast<size_t>(h.nodeCount));
+    index_.resize(static_cast<size_t>(h.nodeCount));
     for (int64_t i = 0; i < h.nodeCount; ++i) {
-        IndexEntry& e = store.index_[static_cast<size_t>(i)];
+        IndexEntry& e = index_[static_cast<size_t>(i)];
         e = decodeIndexEntry(
             index.subspan(static_cast<size_t>(i) * kIndexEntrySize).first<kIndexEntrySize>());
         if (e.offset > h.dataSize || e.size > h.dataSize - e.offset)

@@ -52,7 +52,7 @@ private:
 };
 
 constexpr size_t kDescriptionSize = 128;
-constexpr size_t kChecksumOffset = kHeaderSize - sizeof(uint64_t);
+constexpr size_t kChecksumOffset = kHeaderChecksumOffset;
 
 } // namespace
 

@@ -22,6 +22,14 @@ inline constexpr uint16_t kStoreVersionMajor = 1; // readers refuse other majors
 inline constexpr uint16_t kStoreVersionMinor = 0; // minors only append fields
 inline constexpr size_t kHeaderSize = 512;
 inline constexpr size_t kIndexEntrySize = 32;
+// Byte offsets of a few header fields, for tools that repair or inspect files (the fuzzer).
+inline constexpr size_t kNodeCountOffset = 144;
+inline constexpr size_t kIndexOffsetOffset = 152;
+inline constexpr size_t kDataOffsetOffset = 160;
+inline constexpr size_t kFileSizeOffset = 176;
+inline constexpr size_t kIndexChecksumOffset = 184;
+inline constexpr size_t kHeaderChecksumOffset = kHeaderSize - 8;
+inline constexpr size_t kEntryChecksumOffset = 16; // within an index entry
 
 enum class PadMode : uint8_t { Zero = 0, Edge = 1 };
 
