@@ -31,4 +31,7 @@ if benchmark_dep.found()
   bench_store = executable('bench_store', 'bench_store.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep, gtest_dep])
   benchmark('store', bench_store, env : test_env, timeout : 1800)
+  bench_codec = executable('bench_codec', 'bench_codec.cpp', 'test_util.cpp',
+    dependencies : [core_dep, benchmark_dep])
+  benchmark('codec', bench_codec, env : test_env, timeout : 600)
 endif

@@ -7,8 +7,10 @@ namespace fovea {
 
 std::string_view codecName(CodecId codec) {
     switch (codec) {
-    case CodecId::Rle: return "rle";
-    case CodecId::Context: return "context";
+    case CodecId::Rle:
+        return "rle";
+    case CodecId::Context:
+        return "context";
     }
     return "unknown";
 }
@@ -25,8 +27,10 @@ template <typename T>
 void encodeAs(CodecId codec, const NodeShape& shape, std::span<const T> coefficients,
               std::vector<uint8_t>& out) {
     switch (codec) {
-    case CodecId::Rle: return encodeRle(coefficients, out);
-    case CodecId::Context: return encodeContext(shape, coefficients, out);
+    case CodecId::Rle:
+        return encodeRle(coefficients, out);
+    case CodecId::Context:
+        return encodeContext(shape, coefficients, out);
     }
     fail("codec {}: unknown", static_cast<int>(codec));
 }
@@ -35,8 +39,10 @@ template <typename T>
 void decodeAs(CodecId codec, const NodeShape& shape, std::span<const uint8_t> code,
               std::span<T> coefficients) {
     switch (codec) {
-    case CodecId::Rle: return decodeRle(code, coefficients);
-    case CodecId::Context: return decodeContext(shape, code, coefficients);
+    case CodecId::Rle:
+        return decodeRle(code, coefficients);
+    case CodecId::Context:
+        return decodeContext(shape, code, coefficients);
     }
     fail("codec {}: unknown", static_cast<int>(codec));
 }

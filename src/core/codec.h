@@ -32,7 +32,9 @@ void encodeNode(CodecId codec, const NodeShape& shape, std::span<const int64_t> 
                 std::vector<uint8_t>& out);
 
 // Decodes exactly coefficients.size() values from `code`. Throws Error on a malformed or
-// truncated code; never reads or writes outside the spans.
+// truncated code; never reads or writes outside the spans. The context codec keeps its models
+// and scratch per thread: once a thread has coded a node of block side k, decoding more such
+// nodes allocates nothing.
 void decodeNode(CodecId codec, const NodeShape& shape, std::span<const uint8_t> code,
                 std::span<int32_t> coefficients);
 void decodeNode(CodecId codec, const NodeShape& shape, std::span<const uint8_t> code,

@@ -1,39 +1,48 @@
-// The context codec: every coefficient becomes a token (zero, or the position of its leading one)
-// coded with an adaptive 16-symbol distribution, then a sign and mantissa bits coded as adaptive
-// binary decisions; which distribution codes what is chosen by a context made of the subband and
-// the magnitudes and signs of already coded neighbours. Models start from trained initial states
-// (codec_context_init.h) at every node, so that any node decodes alone.
+// The context codec: every coefficient becomes a token (zero, or its magnitude to within a
+// factor of about 1.5) coded with an adaptive 16-symbol distribution, then a sign and the
+// remaining magnitude bits coded as adaptive binary decisions or plain bits. Which model codes a
+// decision depends on a context: the subband, and the magnitudes and signs of neighbours already
+// coded. Models start from trained initial states (codec_context_init.h) at every node, so that
+// any node decodes alone.
 //
 // Byte format of a node (blocks · k³ coefficients, block-major, x fastest):
-//   byte 0   0x00: every coefficient is zero, and the code is this one byte;
-//            0x01: a range code follows, to the end of the code.
-//   The range code is LZMA's range coder (32-bit range R, carries through a cached byte), less
-//   the encoder's first byte (always zero), its low register flushed whole (4 bytes) at the end,
-//   so that a decoder that has read exactly every byte ends with code == 0: a truncated, padded
-//   or corrupted code is caught there with near certainty. It codes three kinds of decision:
-//     binary, P(1) = p / 2^16:   a 1 takes [0, (R >> 16) · p), a 0 the rest;
-//     bypass:                    R halves, a 1 takes the upper half;
-//     16-symbol, cumulative F:   with G(i) = F(i) + i (F(0) = 0, 0 <= F(i) <= 32752,
-//                                non-decreasing), symbol s takes [r·G(s), r·G(s+1)), r = R >> 15,
-//                                and symbol 15 takes [r·G(15), R).
-//   Decisions, per block b of class c (c = b + 1 for detail subband b + 1, 0 for the average
-//   block):
+//   byte 0      0x00: every coefficient is zero, and the code is this one byte;
+//               0x01: an rANS code follows, to the end of the code:
+//   bytes 1-8   the final states of two interleaved rANS coders ("lanes"), big-endian;
+//   then        16-bit big-endian words, read in order by whichever lane renormalizes.
+//   A lane's state x lies in [2^16, 2^32); a decision takes the slots [start, start + freq) of
+//   2^bits, decoded as slot = x mod 2^bits, x = freq · (x >> bits) + slot - start, then
+//   x = x · 2^16 + next word whenever x < 2^16. Decoding ends with both states at 2^16 and no
+//   word left: a truncated, padded or corrupted code is caught there with near certainty, and
+//   values that do not fit the coefficient width are refused as they decode.
+//   Decisions:
+//     binary, P(1) = p / 2^16:  a 1 takes [0, p), a 0 [p, 2^16), bits = 16;
+//     n plain bits (n <= 15):   the value itself, freq 1, bits = n;
+//     16-symbol, cumulative f:  symbol s takes [G(s), G(s + 1)), G(i) = f[i] + i, bits = 15,
+//                               f[0] = 0 <= f[1] <= ... <= f[15] <= f[16] = 32752.
+//   In order, for each block b of class c (c = b + 1 for detail subband b + 1, 0 for the average
+//   block; lane 0):
 //     nonzero flag of the block, binary [block c]; an all-zero block codes nothing more.
-//     Then for every coefficient v, x fastest (in the average block v is the residual of a
-//     clamped 3D Lorenzo prediction, in wrapping 64-bit arithmetic):
-//       token t = 0 if v = 0, else 1 + min(e, 14) with e = ⌊log2 |v|⌋   16-symbol [token c, a]
-//       t = 15: e - 14 in unary (ones then a zero; no zero at e = 63)   binary [escape c, i]
-//       v < 0                                                         binary [sign c, s]
-//       the e bits of |v| below its leading one, high to low: the first two binary
-//       [mantissa c, a / 2, min(e, 12), n], the others bypass.
-//     a = activity class: (wx·|v(x-1)| + wy·|v(y-1)| + wz·|v(z-1)| + Σ|six diagonal causal
-//     neighbours| + 4·Σ_{earlier subbands} |v here|) / 4 in 16 classes about x1.5 apart, w = 6
-//     along the subband's low-pass axes and 2 along its high-pass ones. s = sign and strength of
-//     a linear prediction of v from 12 causal neighbours. Values enter contexts clamped to ±2^20;
+//     Then for every coefficient v, x fastest, on lane x mod 2 (in the average block v is the
+//     residual of a clamped 3D Lorenzo prediction, in wrapping 64-bit arithmetic):
+//       token t: 0 for v = 0, 1 for |v| = 1, 2e + (the bit of |v| below its leading one) for
+//                e = ⌊log2 |v|⌋ in 1..6, 14 for e = 7, 15 for e >= 8       16-symbol [token c, a]
+//       t != 0:  v < 0                                                   binary [sign c, s]
+//       t = 15:  e - 8 in unary, ones then a zero (no zero at e = 63)    binary [escape c, i]
+//       t >= 14: the bit below the leading one                           binary [top c]
+//       e >= 2:  the next bit                              binary [mantissa c, a / 2, min(e, 12)]
+//       e >= 3:  the e - 2 remaining bits, high to low, in chunks of up to 15 plain bits.
+//     a = activity class, from (wy·|v(y-1)| + wz·|v(z-1)| + Σ|v at the six diagonal causal
+//     neighbours| + 12·Σ_{earlier subbands} |v here|) / 4 in 16 classes about x1.5 apart, w = 8
+//     along the subband's low-pass axes and 2 along its high-pass ones (the average block:
+//     6·(|x-1| + |y-1| + |z-1|) + the diagonals of its residuals); the row's own x-1 is left out
+//     so that no coefficient's context waits for the one before. s = sign and strength of a
+//     linear prediction of v from 12 causal neighbours. Values enter contexts clamped to ±2^20;
 //     neighbours outside the block count as 0.
 //   Adaptation, after each decision: binary p is the mean of two estimates moving toward the bit
-//   at rates max(1/(n+2), 1/16) and max(1/(n+2), 1/128); a distribution's F moves toward the
-//   step at the coded symbol by (target - F) >> shift(n); n counts the decisions seen.
+//   at rates max(1/(n+2), 1/16) and max(1/(n+2), 1/128); a distribution's f moves toward the
+//   step at the coded symbol by (target - f) >> shift(n), applied one symbol late (see
+//   LaggedUpdate); n counts the decisions seen.
 #include "codec_context_init.h"
 #include "codec_impl.h"
 #include "error.h"
@@ -73,7 +82,9 @@ constexpr std::array<int32_t, kBinCountCap + 1> makeRates(int shift) {
 constexpr auto kFastRate = makeRates(4);
 constexpr auto kSlowRate = makeRates(7);
 
-inline uint32_t probability(const Bin& b) { return (uint32_t{b.fast} + b.slow) >> 1; }
+inline uint32_t probability(const Bin& b) {
+    return (uint32_t{b.fast} + b.slow) >> 1;
+}
 
 inline void update(Bin& b, int bit) {
     const int32_t target = bit ? kProbHigh : kProbLow;
@@ -87,7 +98,7 @@ inline void update(Bin& b, int bit) {
 constexpr int kSymbols = 16;
 constexpr int32_t kCdfTop = 32768 - kSymbols;
 struct Cdf {
-    int16_t f[kSymbols];
+    int16_t f[kSymbols + 1]; // f[16] = kCdfTop, never updated, so that G(16) = 32768
     uint16_t count;
 };
 
@@ -127,8 +138,7 @@ inline void update(Cdf& d, int symbol) {
 #endif
 }
 
-// The symbol s with G(s) <= q < G(s + 1) (G(16) = 32768), and G(s), G(s + 1): found in
-// registers, since loading single entries just after update() stored the vector would stall.
+// The symbol s with G(s) <= q < G(s + 1), and G(s), G(s + 1).
 struct Found {
     int symbol;
     uint32_t lo, hi;
@@ -141,30 +151,13 @@ inline Found findSymbol(const Cdf& d, int32_t q) {
     const __m128i g1 = _mm_add_epi16(_mm_loadu_si128(f + 1), lanes(8));
     const __m128i above0 = _mm_cmpgt_epi16(g0, qv), above1 = _mm_cmpgt_epi16(g1, qv);
     const auto mask = static_cast<unsigned>(_mm_movemask_epi8(_mm_packs_epi16(above0, above1)));
-    // G(s) is the largest G not above q, G(s + 1) the smallest above (32767 standing for none).
-    const __m128i none = _mm_set1_epi16(32767);
-    __m128i lo = _mm_max_epi16(_mm_andnot_si128(above0, g0), _mm_andnot_si128(above1, g1));
-    __m128i hi = _mm_min_epi16(
-        _mm_or_si128(_mm_and_si128(above0, g0), _mm_andnot_si128(above0, none)),
-        _mm_or_si128(_mm_and_si128(above1, g1), _mm_andnot_si128(above1, none)));
-    lo = _mm_max_epi16(lo, _mm_shuffle_epi32(lo, _MM_SHUFFLE(1, 0, 3, 2)));
-    hi = _mm_min_epi16(hi, _mm_shuffle_epi32(hi, _MM_SHUFFLE(1, 0, 3, 2)));
-    lo = _mm_max_epi16(lo, _mm_shuffle_epi32(lo, _MM_SHUFFLE(2, 3, 0, 1)));
-    hi = _mm_min_epi16(hi, _mm_shuffle_epi32(hi, _MM_SHUFFLE(2, 3, 0, 1)));
-    lo = _mm_max_epi16(lo, _mm_shufflelo_epi16(lo, _MM_SHUFFLE(2, 3, 0, 1)));
-    hi = _mm_min_epi16(hi, _mm_shufflelo_epi16(hi, _MM_SHUFFLE(2, 3, 0, 1)));
     const int symbol = std::countr_zero(mask | 0x10000u) - 1;
-    const auto loValue = static_cast<uint32_t>(_mm_cvtsi128_si32(lo) & 0xFFFF);
-    const auto hiValue = static_cast<uint32_t>(_mm_cvtsi128_si32(hi) & 0xFFFF);
-    return {symbol, loValue, symbol == kSymbols - 1 ? 32768u : hiValue};
 #else
     int symbol = 0;
     for (int i = 1; i < kSymbols; ++i) symbol += d.f[i] + i <= q;
-    const auto lo = static_cast<uint32_t>(symbol == 0 ? 0 : d.f[symbol] + symbol);
-    const auto hi =
-        static_cast<uint32_t>(symbol == kSymbols - 1 ? 32768 : d.f[symbol + 1] + symbol + 1);
-    return {symbol, lo, hi};
 #endif
+    return {symbol, static_cast<uint32_t>(d.f[symbol] + symbol),
+            static_cast<uint32_t>(d.f[symbol + 1] + symbol + 1)};
 }
 
 // Distribution updates lag one symbol behind: the update after a symbol is applied only once
@@ -182,13 +175,13 @@ struct LaggedUpdate {
 
 // ---- context layout -----------------------------------------------------------------------
 
-constexpr int kMaxSide = 64;     // largest block side k
-constexpr int kClasses = 8;      // 0 = average block, 1..7 = detail subband
-constexpr int kActivity = 16;    // activity classes
-constexpr int kSigns = 16;       // sign contexts
-constexpr int kEscapeBins = 4;   // escape unary bins with their own context; later ones share
+constexpr int kMaxSide = 64;           // largest block side k
+constexpr int kClasses = 8;            // 0 = average block, 1..7 = detail subband
+constexpr int kActivity = 16;          // activity classes
+constexpr int kSigns = 16;             // sign contexts
+constexpr int kEscapeBins = 4;         // escape unary bins with their own context; later ones share
 constexpr int kMantissaExponents = 13; // mantissa contexts by exponent 2..12, later ones share
-constexpr int kBypassChunk = 15; // bypass bits go in chunks of at most this many
+constexpr int kBypassChunk = 15;       // bypass bits go in chunks of at most this many
 
 constexpr int kBlockBase = 0;
 constexpr int kSignBase = kBlockBase + kClasses;
@@ -237,7 +230,9 @@ constexpr int kSignWeight[kClasses][kPredictors] = {
     {-1, -2, -2, 1, 1, 1, 1, 0, 1, 0, 0, 0},     // HHH
 };
 
-inline uint32_t magnitude32(int32_t v) { return static_cast<uint32_t>(v < 0 ? -v : v); }
+inline uint32_t magnitude32(int32_t v) {
+    return static_cast<uint32_t>(v < 0 ? -v : v);
+}
 
 inline int signContext(int32_t prediction, uint32_t activity) {
     if (prediction == 0) return 0;
@@ -295,9 +290,8 @@ public:
         return value;
     }
     template <int Lane> int symbol(Cdf& d, int symbol) {
-        const auto lo = static_cast<uint32_t>(symbol == 0 ? 0 : d.f[symbol] + symbol);
-        const auto hi =
-            static_cast<uint32_t>(symbol == kSymbols - 1 ? 32768 : d.f[symbol + 1] + symbol + 1);
+        const auto lo = static_cast<uint32_t>(d.f[symbol] + symbol);
+        const auto hi = static_cast<uint32_t>(d.f[symbol + 1] + symbol + 1);
         decisions_->push_back(
             RansDecision{static_cast<uint16_t>(lo), static_cast<uint16_t>(hi - lo), 15, Lane});
         lag_.push(d, symbol);
@@ -462,6 +456,7 @@ struct Scratch {
             d.count = f[kSymbols - 2] == 0 ? 0 : kTrainedCdfCount;
             for (int i = 1; i < kSymbols; ++i)
                 d.f[i] = static_cast<int16_t>(d.count == 0 ? (kCdfTop * i) / kSymbols : f[i - 1]);
+            d.f[kSymbols] = kCdfTop;
         }
     }
     void prepare(int side) {
@@ -521,11 +516,12 @@ inline int tokenOf(int64_t v) {
 template <int Lane, class Coder, typename T>
 int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign, int64_t v) {
     uint64_t m = 0;
-    if constexpr (!Coder::kDecodes) m = v < 0 ? 0 - static_cast<uint64_t>(v) : static_cast<uint64_t>(v);
+    if constexpr (!Coder::kDecodes)
+        m = v < 0 ? 0 - static_cast<uint64_t>(v) : static_cast<uint64_t>(v);
     const int negative = rc.template bit<Lane>(bins[kSignBase + cls * kSigns + sign], v < 0);
     uint64_t mag = 1;
-    int e = 0; // bits of m below its leading one, and of them, those still to code
-    int rest = 0;
+    int e = 0;    // ⌊log2 m⌋
+    int rest = 0; // bits below the leading one still to code
     if (token < kTokenExponent7) {
         e = token >> 1;
         if (e > 0) {
@@ -538,7 +534,8 @@ int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign,
             if constexpr (!Coder::kDecodes) e = static_cast<int>(std::bit_width(m)) - 1;
             Bin* escape = bins + kEscapeBase + cls * kEscapeBins;
             int i = 8;
-            while (i < 63 && rc.template bit<Lane>(escape[std::min(i - 8, kEscapeBins - 1)], i < e)) {
+            while (i < 63 &&
+                   rc.template bit<Lane>(escape[std::min(i - 8, kEscapeBins - 1)], i < e)) {
                 ++i;
                 if constexpr (Coder::kDecodes) {
                     if (i > kMaxExponent<T>)
@@ -554,7 +551,8 @@ int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign,
                 fail("context code: a value of 2^{} or more does not fit {}-bit coefficients", e,
                      sizeof(T) * 8);
         }
-        mag = 2 | static_cast<uint64_t>(rc.template bit<Lane>(bins[kTopBase + cls], (m >> (e - 1)) & 1));
+        mag = 2 | static_cast<uint64_t>(
+                      rc.template bit<Lane>(bins[kTopBase + cls], (m >> (e - 1)) & 1));
         rest = e - 1;
     }
     if (rest > 0) {
@@ -579,7 +577,7 @@ int64_t codeNonzero(Coder& rc, Bin* bins, int cls, int act, int token, int sign,
     return negative ? static_cast<int64_t>(0 - mag) : static_cast<int64_t>(mag);
 }
 
-// One average-block value at padded index i, output index j; returns its residual.
+// One average-block value, at padded index i and output index j.
 template <int Lane, class Coder, typename T>
 void codeAverage(Coder& rc, Scratch& s, size_t i, bool interior, const T* in, T* out, size_t j) {
     const auto P = static_cast<ptrdiff_t>(s.pitch), PP = P * P;
@@ -588,11 +586,10 @@ void codeAverage(Coder& rc, Scratch& s, size_t i, bool interior, const T* in, T*
     // Lorenzo: the trilinear extrapolation from the 7 causal cube corners, clamped to the 3 face
     // neighbours inside the block (the zero border makes it a 2D or 1D predictor there).
     const int64_t a = avg[i - 1], b = avg[i - P], d = avg[i - PP];
-    const uint64_t sum = static_cast<uint64_t>(a) + static_cast<uint64_t>(b) +
-                         static_cast<uint64_t>(d) - static_cast<uint64_t>(avg[i - P - 1]) -
-                         static_cast<uint64_t>(avg[i - PP - 1]) -
-                         static_cast<uint64_t>(avg[i - PP - P]) +
-                         static_cast<uint64_t>(avg[i - PP - P - 1]);
+    const uint64_t sum =
+        static_cast<uint64_t>(a) + static_cast<uint64_t>(b) + static_cast<uint64_t>(d) -
+        static_cast<uint64_t>(avg[i - P - 1]) - static_cast<uint64_t>(avg[i - PP - 1]) -
+        static_cast<uint64_t>(avg[i - PP - P]) + static_cast<uint64_t>(avg[i - PP - P - 1]);
     int64_t prediction = static_cast<int64_t>(sum);
     if (interior) prediction = std::clamp(prediction, std::min({a, b, d}), std::max({a, b, d}));
     const uint32_t activity =
@@ -609,7 +606,7 @@ void codeAverage(Coder& rc, Scratch& s, size_t i, bool interior, const T* in, T*
     if (token != 0) {
         const int32_t guess = c[i - 1] + c[i - P] + c[i - PP];
         residual = codeNonzero<Lane, Coder, int64_t>(rc, s.bins.data(), 0, act, token,
-                                                    signContext(guess, activity), residual);
+                                                     signContext(guess, activity), residual);
     } else {
         residual = 0;
     }
@@ -676,7 +673,7 @@ void codeDetailBlock(Coder& coder, Scratch& s, int block, const T* in, T* out) {
     int32_t* c = s.values.data() + s.blockStride * static_cast<size_t>(block);
     Bin* bins = s.bins.data();
     Cdf* cdfs = s.cdfs.data() + cls * kActivity;
-    const uint32_t wy = (cls & 2) ? 2 : 6, wz = (cls & 1) ? 2 : 6;
+    const uint32_t wy = (cls & 2) ? 2 : 8, wz = (cls & 1) ? 2 : 8;
     const int* w = kSignWeight[cls];
     // Activity and most of the prediction come from earlier rows, planes and subbands: they are
     // summed for a whole row first (a loop the compiler vectorizes), and the activity leaves out
@@ -694,31 +691,30 @@ void codeDetailBlock(Coder& coder, Scratch& s, int block, const T* in, T* out) {
                                  magnitude32(r[x - P - 1]) + magnitude32(r[x - P + 1]) +
                                  magnitude32(r[x - PP - 1]) + magnitude32(r[x - PP + 1]) +
                                  magnitude32(r[x - PP - P]) + magnitude32(r[x - PP + P]) +
-                                 4 * sr[x];
-                rowPrediction[x] = w[1] * r[x - P] + w[2] * r[x - PP] + w[3] * r[x - P - 1] +
-                                   w[4] * r[x - P + 1] + w[5] * r[x - PP - 1] +
-                                   w[6] * r[x - PP + 1] + w[7] * r[x - PP - P] +
-                                   w[8] * r[x - PP + P] + w[10] * r[x - 2 * P] +
-                                   w[11] * r[x - 2 * PP];
+                                 12 * sr[x];
+                rowPrediction[x] =
+                    w[1] * r[x - P] + w[2] * r[x - PP] + w[3] * r[x - P - 1] + w[4] * r[x - P + 1] +
+                    w[5] * r[x - PP - 1] + w[6] * r[x - PP + 1] + w[7] * r[x - PP - P] +
+                    w[8] * r[x - PP + P] + w[10] * r[x - 2 * P] + w[11] * r[x - 2 * PP];
             }
             int32_t left = 0, left2 = 0;
-            int x = 0;
-            for (; x + 1 < k; x += 2) {
+            for (int x = 0; x < k; x += 2) {
                 const size_t j = j0 + static_cast<size_t>(x);
-                const int32_t v0 = codeDetail<0, Coder, T>(rc, bins, cdfs, cls, rowActivity[x],
-                                                           rowPrediction[x], left, left2, in, out, j);
-                const int32_t v1 =
-                    codeDetail<1, Coder, T>(rc, bins, cdfs, cls, rowActivity[x + 1],
-                                            rowPrediction[x + 1], v0, left, in, out, j + 1);
+                const int32_t v0 = codeDetail<0, Coder, T>(
+                    rc, bins, cdfs, cls, rowActivity[x], rowPrediction[x], left, left2, in, out, j);
                 r[x] = v0;
-                r[x + 1] = v1;
-                left2 = v0;
-                left = v1;
+                left2 = left;
+                left = v0;
+                if (x + 1 < k) {
+                    const int32_t v1 =
+                        codeDetail<1, Coder, T>(rc, bins, cdfs, cls, rowActivity[x + 1],
+                                                rowPrediction[x + 1], left, left2, in, out, j + 1);
+                    r[x + 1] = v1;
+                    left2 = left;
+                    left = v1;
+                }
             }
-            if (x < k)
-                r[x] = codeDetail<0, Coder, T>(rc, bins, cdfs, cls, rowActivity[x], rowPrediction[x],
-                                               left, left2, in, out, j0 + static_cast<size_t>(x));
-            for (x = 0; x < k; ++x) sr[x] += magnitude32(r[x]);
+            for (int x = 0; x < k; ++x) sr[x] += magnitude32(r[x]);
         }
     coder = rc;
 }
@@ -819,8 +815,10 @@ std::string contextInitTable(const ContextTrainingCounts& counts) {
     std::string text =
         "#pragma once\n\n"
         "// Generated by `bench_codec --print-context-init`, from the lifting coefficients of the\n"
-        "// MRI heads: the initial state of every context of the context codec (codec_context.cpp).\n"
-        "// A binary context holds P(1) · 2^16, a distribution its cumulative P(symbol < i) · 32752\n"
+        "// MRI heads: the initial state of every context of the context codec "
+        "(codec_context.cpp).\n"
+        "// A binary context holds P(1) · 2^16, a distribution its cumulative P(symbol < i) · "
+        "32752\n"
         "// for i = 1..15; 0 (all 0) marks a context too rare to train, which starts at 1/2\n"
         "// (uniform) and adapts fast. Regenerate whenever the context layout changes.\n\n"
         "#include <cstdint>\n\n"
@@ -846,7 +844,8 @@ std::string contextInitTable(const ContextTrainingCounts& counts) {
         uint64_t total = 0;
         const size_t base = static_cast<size_t>(c) * kSymbols;
         for (int i = 0; i < kSymbols; ++i)
-            if (base + static_cast<size_t>(i) < counts.symbols.size()) total += counts.symbols[base + static_cast<size_t>(i)];
+            if (base + static_cast<size_t>(i) < counts.symbols.size())
+                total += counts.symbols[base + static_cast<size_t>(i)];
         text += "    {";
         uint64_t below = 0;
         for (int i = 1; i < kSymbols; ++i) {

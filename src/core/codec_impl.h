@@ -12,17 +12,16 @@
 namespace fovea {
 
 // The thesis's run-length code (codec_rle.cpp).
-template <typename T>
-void encodeRle(std::span<const T> coefficients, std::vector<uint8_t>& out);
-template <typename T>
-void decodeRle(std::span<const uint8_t> code, std::span<T> coefficients);
+template <typename T> void encodeRle(std::span<const T> coefficients, std::vector<uint8_t>& out);
+template <typename T> void decodeRle(std::span<const uint8_t> code, std::span<T> coefficients);
 
 // The context-modelled binary arithmetic code (codec_context.cpp).
 template <typename T>
 void encodeContext(const NodeShape& shape, std::span<const T> coefficients,
                    std::vector<uint8_t>& out);
 template <typename T>
-void decodeContext(const NodeShape& shape, std::span<const uint8_t> code, std::span<T> coefficients);
+void decodeContext(const NodeShape& shape, std::span<const uint8_t> code,
+                   std::span<T> coefficients);
 
 // Per-context bit statistics of the context codec, from which its initial probabilities (the
 // table in codec_context_init.h) are derived: ones[c] of total[c] decisions of binary context c

@@ -47,8 +47,7 @@ int64_t unzigzag(uint64_t u) {
 
 } // namespace
 
-template <typename T>
-void encodeRle(std::span<const T> coefficients, std::vector<uint8_t>& out) {
+template <typename T> void encodeRle(std::span<const T> coefficients, std::vector<uint8_t>& out) {
     const size_t n = coefficients.size();
     size_t i = 0;
     while (i < n) {
@@ -61,8 +60,7 @@ void encodeRle(std::span<const T> coefficients, std::vector<uint8_t>& out) {
     }
 }
 
-template <typename T>
-void decodeRle(std::span<const uint8_t> code, std::span<T> coefficients) {
+template <typename T> void decodeRle(std::span<const uint8_t> code, std::span<T> coefficients) {
     const size_t n = coefficients.size();
     size_t pos = 0, filled = 0;
     while (filled < n) {
@@ -78,8 +76,7 @@ void decodeRle(std::span<const uint8_t> code, std::span<T> coefficients) {
         const size_t end = filled + static_cast<size_t>(lengthMinusOne) + 1;
         for (; filled < end; ++filled) coefficients[filled] = static_cast<T>(value);
     }
-    if (pos != code.size())
-        fail("rle code: {} bytes follow the last run", code.size() - pos);
+    if (pos != code.size()) fail("rle code: {} bytes follow the last run", code.size() - pos);
 }
 
 template void encodeRle<int32_t>(std::span<const int32_t>, std::vector<uint8_t>&);

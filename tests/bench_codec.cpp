@@ -1,0 +1,299 @@
+// Measures the node codecs on the lifting coefficients of Debian mricron-data's ch2better.nii.gz
+// (301x370x316 u8) in the store's default layout (k = 8, m = 16: L = 5, 8 roots of 256³), and
+// sets them beside zstd -3 and -19 of the whole raw volume:
+//   sizes            total bytes per codec over every node of the store, zstd of the raw volume,
+//                    and the ratios context/rle and context/zstd-19;
+//   encode/<codec>, decode/<codec>
+//                    throughput in MB/s of coefficients (4 bytes each), over all nodes and over
+//                    the nodes that are not all zero (/nonzero).
+// Run: meson test -C build --benchmark codec -v   (or build/tests/bench_codec directly)
+// Skips (exit 0) when ch2better.nii.gz is not installed (FOVEA_MRI_DIR overrides the folder).
+//
+// `bench_codec --print-context-init` instead prints codec_context_init.h, the context codec's
+// initial states trained on ch2.nii.gz (never on ch2better, which the benchmark measures):
+//   build/tests/bench_codec --print-context-init > src/core/codec_context_init.h
+#include "codec.h"
+#include "codec_impl.h"
+#include "haar.h"
+#include "layout.h"
+#include "test_util.h"
+
+#include <algorithm>
+#include <benchmark/benchmark.h>
+#include <cstdio>
+#include <cstring>
+#include <optional>
+#include <string>
+#include <vector>
+#include <zlib.h>
+#include <zstd.h>
+
+namespace {
+
+using namespace fovea;
+
+// A u8 NIfTI-1 volume read with zlib (352-byte header, dims at byte 40, datatype at 70,
+// vox_offset at 108), independent of the readers so that this measures the codecs alone.
+struct RawVolume {
+    Dims dims{0, 0, 0};
+    std::vector<uint8_t> voxels;
+};
+
+std::optional<RawVolume> readNiftiU8(const std::string& path) {
+    gzFile file = gzopen(path.c_str(), "rb");
+    if (!file) return std::nullopt;
+    unsigned char header[352];
+    RawVolume volume;
+    bool ok = gzread(file, header, sizeof header) == static_cast<int>(sizeof header);
+    if (ok) {
+        int16_t dim[8], datatype = 0;
+        float voxOffset = 0;
+        std::memcpy(dim, header + 40, sizeof dim);
+        std::memcpy(&datatype, header + 70, sizeof datatype);
+        std::memcpy(&voxOffset, header + 108, sizeof voxOffset);
+        ok = datatype == 2 && dim[0] >= 3 && dim[1] > 0 && dim[2] > 0 && dim[3] > 0 &&
+             voxOffset >= 352;
+        if (ok) {
+            volume.dims = {dim[1], dim[2], dim[3]};
+            std::vector<unsigned char> skip(static_cast<size_t>(voxOffset) - 352);
+            ok = skip.empty() || gzread(file, skip.data(), static_cast<unsigned>(skip.size())) ==
+                                     static_cast<int>(skip.size());
+            volume.voxels.resize(static_cast<size_t>(voxelCount(volume.dims)));
+            ok = ok &&
+                 gzread(file, volume.voxels.data(), static_cast<unsigned>(volume.voxels.size())) ==
+                     static_cast<int>(volume.voxels.size());
+        }
+    }
+    gzclose(file);
+    if (!ok) return std::nullopt;
+    return volume;
+}
+
+// Every node of the store's layout, coefficients concatenated.
+struct Nodes {
+    std::vector<int32_t> coefficients;
+    struct Node {
+        NodeShape shape;
+        size_t offset = 0;
+        size_t count = 0;
+        bool zero = false;
+    };
+    std::vector<Node> nodes;
+    size_t coefficientsIn(bool nonzeroOnly) const {
+        size_t n = 0;
+        for (const Node& node : nodes)
+            if (!nonzeroOnly || !node.zero) n += node.count;
+        return n;
+    }
+};
+
+Nodes gatherStore(const RawVolume& volume, Transform transform) {
+    const Layout layout(volume.dims, LayoutParams{});
+    const int k = layout.k(), levels = layout.maxLayer();
+    const int64_t side = layout.rootSide();
+    Nodes out;
+    out.coefficients.reserve(static_cast<size_t>(layout.rootCount() * side * side * side));
+    std::vector<int32_t> cube(static_cast<size_t>(side * side * side));
+    const Dims grid = layout.rootGrid();
+    for (int64_t rz = 0; rz < grid[2]; ++rz)
+        for (int64_t ry = 0; ry < grid[1]; ++ry)
+            for (int64_t rx = 0; rx < grid[0]; ++rx) {
+                size_t i = 0;
+                for (int64_t z = 0; z < side; ++z)
+                    for (int64_t y = 0; y < side; ++y)
+                        for (int64_t x = 0; x < side; ++x, ++i) {
+                            const int64_t gx = rx * side + x, gy = ry * side + y,
+                                          gz = rz * side + z;
+                            const bool inside =
+                                gx < volume.dims[0] && gy < volume.dims[1] && gz < volume.dims[2];
+                            cube[i] = inside
+                                          ? volume.voxels[static_cast<size_t>(
+                                                (gz * volume.dims[1] + gy) * volume.dims[0] + gx)]
+                                          : 0;
+                        }
+                forwardCube<int32_t>(transform, cube, side, levels);
+                for (int level = kAverageLevel; level < levels; ++level) {
+                    const int32_t n = level == kAverageLevel ? 1 : int32_t{1} << level;
+                    const int blocks = level == kAverageLevel ? 1 : kSubbands;
+                    const size_t count = static_cast<size_t>(blocks) * k * k * k;
+                    for (int32_t z = 0; z < n; ++z)
+                        for (int32_t y = 0; y < n; ++y)
+                            for (int32_t x = 0; x < n; ++x) {
+                                Nodes::Node node{NodeShape{k, blocks, level},
+                                                 out.coefficients.size(), count, true};
+                                out.coefficients.resize(node.offset + count);
+                                std::span<int32_t> dst(out.coefficients.data() + node.offset,
+                                                       count);
+                                gatherNode<int32_t>(cube, side, levels, k, NodeKey{level, x, y, z},
+                                                    dst);
+                                for (const int32_t v : dst) node.zero = node.zero && v == 0;
+                                out.nodes.push_back(node);
+                            }
+                }
+            }
+    return out;
+}
+
+struct Codes {
+    std::vector<uint8_t> bytes;
+    std::vector<size_t> offsets; // node i's code is bytes[offsets[i], offsets[i + 1])
+};
+
+Codes encodeAll(CodecId codec, const Nodes& nodes) {
+    Codes codes;
+    codes.offsets.push_back(0);
+    for (const Nodes::Node& node : nodes.nodes) {
+        encodeNode(codec, node.shape,
+                   std::span<const int32_t>(nodes.coefficients.data() + node.offset, node.count),
+                   codes.bytes);
+        codes.offsets.push_back(codes.bytes.size());
+    }
+    return codes;
+}
+
+size_t zstdBytes(const std::vector<uint8_t>& raw, int level) {
+    std::vector<uint8_t> out(ZSTD_compressBound(raw.size()));
+    const size_t n = ZSTD_compress(out.data(), out.size(), raw.data(), raw.size(), level);
+    return ZSTD_isError(n) ? 0 : n;
+}
+
+// Prepared once: the benchmarks measure the codecs, not the transform.
+struct Fixture {
+    RawVolume volume;
+    Nodes nodes;
+    Codes rle, context;
+};
+Fixture* g_fixture = nullptr;
+
+constexpr double kMB = 1e6;
+
+void setThroughput(benchmark::State& state, size_t coefficients) {
+    // Shown as "coefMB=.../s": MB of coefficients (4 bytes each) per second.
+    state.counters["coefMB"] = benchmark::Counter(static_cast<double>(coefficients) * 4 / kMB,
+                                                  benchmark::Counter::kIsIterationInvariantRate);
+    state.counters["coefficients"] = static_cast<double>(coefficients);
+}
+
+void encodeBench(benchmark::State& state, CodecId codec, bool nonzeroOnly) {
+    const Nodes& nodes = g_fixture->nodes;
+    std::vector<uint8_t> out;
+    out.reserve(1 << 20);
+    size_t bytes = 0;
+    for (auto _ : state) {
+        bytes = 0;
+        for (const Nodes::Node& node : nodes.nodes) {
+            if (nonzeroOnly && node.zero) continue;
+            out.clear();
+            encodeNode(
+                codec, node.shape,
+                std::span<const int32_t>(nodes.coefficients.data() + node.offset, node.count), out);
+            bytes += out.size();
+        }
+        benchmark::DoNotOptimize(bytes);
+    }
+    setThroughput(state, nodes.coefficientsIn(nonzeroOnly));
+    state.counters["bytes"] = static_cast<double>(bytes);
+}
+
+void decodeBench(benchmark::State& state, CodecId codec, bool nonzeroOnly) {
+    const Nodes& nodes = g_fixture->nodes;
+    const Codes& codes = codec == CodecId::Rle ? g_fixture->rle : g_fixture->context;
+    std::vector<int32_t> out(7 * 64 * 64 * 64);
+    for (auto _ : state) {
+        for (size_t i = 0; i < nodes.nodes.size(); ++i) {
+            const Nodes::Node& node = nodes.nodes[i];
+            if (nonzeroOnly && node.zero) continue;
+            const std::span<const uint8_t> code(codes.bytes.data() + codes.offsets[i],
+                                                codes.offsets[i + 1] - codes.offsets[i]);
+            decodeNode(codec, node.shape, code, std::span<int32_t>(out.data(), node.count));
+            benchmark::DoNotOptimize(out.data());
+        }
+    }
+    setThroughput(state, nodes.coefficientsIn(nonzeroOnly));
+}
+
+// The sizes side by side, with zstd of the whole raw volume as the baseline (one run: -19 takes
+// a while).
+void sizesBench(benchmark::State& state) {
+    const Fixture& f = *g_fixture;
+    size_t z3 = 0, z19 = 0;
+    for (auto _ : state) {
+        z3 = zstdBytes(f.volume.voxels, 3);
+        z19 = zstdBytes(f.volume.voxels, 19);
+    }
+    const auto rle = static_cast<double>(f.rle.bytes.size());
+    const auto context = static_cast<double>(f.context.bytes.size());
+    state.counters["raw"] = static_cast<double>(f.volume.voxels.size());
+    state.counters["rle"] = rle;
+    state.counters["context"] = context;
+    state.counters["zstd-3"] = static_cast<double>(z3);
+    state.counters["zstd-19"] = static_cast<double>(z19);
+    state.counters["context/rle"] = context / rle;
+    state.counters["context/zstd-19"] = context / static_cast<double>(z19);
+    state.counters["nodes"] = static_cast<double>(f.nodes.nodes.size());
+    std::printf("ch2better, lifting, k = 8, %zu nodes (%zu not all zero): rle %.0f B, context "
+                "%.0f B, zstd -3 %zu B, zstd -19 %zu B (raw %zu B); context/rle %.3f, "
+                "context/zstd-19 %.3f\n",
+                f.nodes.nodes.size(),
+                static_cast<size_t>(std::count_if(f.nodes.nodes.begin(), f.nodes.nodes.end(),
+                                                  [](const Nodes::Node& n) { return !n.zero; })),
+                rle, context, z3, z19, f.volume.voxels.size(), context / rle,
+                context / static_cast<double>(z19));
+}
+
+int printContextInit() {
+    ContextTrainingCounts counts;
+    // Trained on ch2 only: ch2better, the volume the benchmark measures, stays held out.
+    for (const char* name : {"ch2.nii.gz"}) {
+        const auto path = testing::mriPath(name);
+        const auto volume = path ? readNiftiU8(*path) : std::nullopt;
+        if (!volume) {
+            std::fprintf(stderr, "bench_codec: %s not found: cannot train\n", name);
+            return 1;
+        }
+        const Nodes nodes = gatherStore(*volume, Transform::Lifting);
+        for (const Nodes::Node& node : nodes.nodes)
+            trainContext(
+                node.shape,
+                std::span<const int32_t>(nodes.coefficients.data() + node.offset, node.count),
+                counts);
+    }
+    std::fputs(contextInitTable(counts).c_str(), stdout);
+    return 0;
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    for (int i = 1; i < argc; ++i)
+        if (std::strcmp(argv[i], "--print-context-init") == 0) return printContextInit();
+    const auto path = testing::mriPath("ch2better.nii.gz");
+    auto volume = path ? readNiftiU8(*path) : std::nullopt;
+    if (!volume) {
+        std::printf("bench_codec: ch2better.nii.gz (Debian mricron-data) not found: skipped\n");
+        return 0;
+    }
+    Fixture fixture;
+    fixture.volume = std::move(*volume);
+    fixture.nodes = gatherStore(fixture.volume, Transform::Lifting);
+    fixture.rle = encodeAll(CodecId::Rle, fixture.nodes);
+    fixture.context = encodeAll(CodecId::Context, fixture.nodes);
+    g_fixture = &fixture;
+
+    benchmark::RegisterBenchmark("sizes", sizesBench)->Iterations(1)->Unit(benchmark::kSecond);
+    for (const CodecId codec : {CodecId::Rle, CodecId::Context})
+        for (const bool nonzero : {false, true}) {
+            const std::string name =
+                std::string(codecName(codec)) + (nonzero ? "/nonzero" : "/all");
+            benchmark::RegisterBenchmark(("encode/" + name).c_str(), encodeBench, codec, nonzero)
+                ->Unit(benchmark::kMillisecond)
+                ->MinTime(1.0);
+            benchmark::RegisterBenchmark(("decode/" + name).c_str(), decodeBench, codec, nonzero)
+                ->Unit(benchmark::kMillisecond)
+                ->MinTime(1.0);
+        }
+    benchmark::Initialize(&argc, argv);
+    benchmark::RunSpecifiedBenchmarks();
+    benchmark::Shutdown();
+    return 0;
+}
