@@ -219,9 +219,20 @@ TEST(Store, flippedHeaderOrIndexByteIsRefusedAtOpen) {
     EXPECT_NE(errorOf([&] { Store::open(dir.file("h.fvs")); }).find("header checksum"),
               std::string::npos);
     fovea::testing::writeFile(dir.file("h.fvs"), original);
-    flipByte(dir.file("h.fvs"), kHeaderSize + 3);
+    flipByte(dir.file("h.fvs"), original.size() - 3); // the index ends the file
     EXPECT_NE(errorOf([&] { Store::open(dir.file("h.fvs")); }).find("index checksum"),
               std::string::npos);
+}
+
+TEST(Store, indexIsCompressedToAFractionOfItsEntries) {
+    TempDir dir;
+    const Volume volume = fovea::testing::seededVolume({100, 30, 20}, VoxelType::U8, 12);
+    MemorySource source(volume);
+    prepareStore(source, dir.file("i.fvs"), {});
+    const Store store = Store::open(dir.file("i.fvs"));
+    const uint64_t packed = store.fileSize() - store.header().indexOffset;
+    EXPECT_LT(packed * 4, static_cast<uint64_t>(store.header().nodeCount) * kIndexEntrySize);
+    EXPECT_EQ(store.header().dataOffset, kHeaderSize);
 }
 
 TEST(Store, truncatedWrongMagicAndMissingFilesGiveClearErrors) {

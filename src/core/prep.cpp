@@ -1,6 +1,7 @@
 #include "prep.h"
 
 #include "error.h"
+#include "large_buffer.h"
 #include "quantizer.h"
 #include "store_writer.h"
 
@@ -52,7 +53,7 @@ public:
                  StoreWriter& writer, PrepReport& report)
         : source_(source), layout_(layout), options_(options), writer_(writer), report_(report),
           side_(layout.rootSide()), cell_(layout.maxLayer() > 0 ? 2 * layout.k() : layout.k()) {
-        cube_.resize(static_cast<size_t>(side_ * side_ * side_));
+        cube_ = LargeBuffer<T>(static_cast<size_t>(side_ * side_ * side_));
         node_.resize(static_cast<size_t>(kSubbands * layout.k() * layout.k() * layout.k()));
         code_.reserve(node_.size() * sizeof(T) * 2);
     }
@@ -117,17 +118,23 @@ private:
         return size;
     }
 
-    // The cube is reused across roots: clear what the data did not overwrite.
+    // The cube is reused across roots: clear what the last root left beyond this one's data.
+    // The transform writes only inside the data rounded up to the coarsest cell, so that box
+    // (dirty_) is all that can hold anything; the rest is still zero from the mapping.
     void zeroOutside(const Dims& size) {
-        for (int64_t z = 0; z < size[2]; ++z) {
-            for (int64_t y = 0; y < size[1]; ++y) {
+        const Dims& d = dirty_;
+        auto clear = [&](int64_t z, int64_t y, int64_t x0, int64_t x1) {
+            if (x1 > x0) {
                 T* row = cube_.data() + (z * side_ + y) * side_;
-                std::fill(row + size[0], row + side_, T{0});
+                std::fill(row + x0, row + x1, T{0});
             }
-            std::fill(cube_.data() + (z * side_ + size[1]) * side_,
-                      cube_.data() + (z + 1) * side_ * side_, T{0});
-        }
-        std::fill(cube_.data() + size[2] * side_ * side_, cube_.data() + cube_.size(), T{0});
+        };
+        for (int64_t z = 0; z < d[2]; ++z)
+            for (int64_t y = 0; y < d[1]; ++y)
+                clear(z, y, z < size[2] && y < size[1] ? size[0] : 0, d[0]);
+        const int64_t coarsest = int64_t{1} << layout_.maxLayer();
+        for (int a = 0; a < 3; ++a)
+            dirty_[a] = std::min(side_, (size[a] + coarsest - 1) / coarsest * coarsest);
     }
 
     void replicateEdges(const Dims& size) {
@@ -212,7 +219,8 @@ private:
     PrepReport& report_;
     const int64_t side_;
     const int64_t cell_; // footprint side of a finest-level node, in voxels
-    std::vector<T> cube_;
+    LargeBuffer<T> cube_;
+    Dims dirty_{0, 0, 0}; // the box of the cube that may hold nonzero values
     std::vector<int32_t> slab_;
     std::vector<T> node_;
     std::vector<uint8_t> code_;
@@ -284,9 +292,7 @@ PrepReport prepareStore(VolumeSource& source, const std::string& outPath,
     else
         prepareRoots<int64_t>(source, report.layout, options, writer, report);
     report.dataBytes = writer.dataBytes();
-    report.storeBytes = kHeaderSize +
-                        static_cast<uint64_t>(report.layout.nodeCount()) * kIndexEntrySize +
-                        report.dataBytes;
+    report.storeBytes = writer.fileBytes();
     report.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return report;

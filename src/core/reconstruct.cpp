@@ -1,6 +1,7 @@
 #include "reconstruct.h"
 
 #include "error.h"
+#include "large_buffer.h"
 #include "quantizer.h"
 
 #include <algorithm>
@@ -36,7 +37,7 @@ template <typename T> Volume reconstructAs(const Store& store, int layer) {
         for (int i = 0; i < shift; ++i) divisor *= 8;
     const int64_t lo = voxelTypeMin(h.storedType), hi = voxelTypeMax(h.storedType);
 
-    std::vector<T> cube(static_cast<size_t>(side * side * side));
+    LargeBuffer<T> cube(static_cast<size_t>(side * side * side));
     std::vector<T> node(static_cast<size_t>(kSubbands * k * k * k));
     const Dims& grid = layout.rootGrid();
     for (int32_t rz = 0; rz < grid[2]; ++rz)

@@ -58,20 +58,27 @@ void Store::parse() {
         fail("{}: truncated or extended: the header says {} bytes, the file has {}", path,
              h.fileSize, size_);
     layout_ = layoutOf(h, path);
-    const uint64_t indexBytes = static_cast<uint64_t>(h.nodeCount) * kIndexEntrySize;
-    if (h.indexOffset < kHeaderSize || h.indexOffset > size_ || indexBytes > size_ - h.indexOffset)
-        fail("{}: index lies outside the file", path);
-    if (h.dataOffset > size_ || h.dataSize > size_ - h.dataOffset)
+    if (h.dataOffset < kHeaderSize || h.dataOffset > size_ || h.dataSize > size_ - h.dataOffset)
         fail("{}: node data lies outside the file", path);
-    const std::span<const uint8_t> index(map_ + h.indexOffset, indexBytes);
-    if (checksum(index) != h.indexChecksum)
+    if (h.indexOffset != h.dataOffset + h.dataSize)
+        fail("{}: index does not follow the node data", path);
+    // Every code is at least a byte: this bounds the index a hostile header can make us inflate
+    // to 32 bytes per byte of data.
+    if (static_cast<uint64_t>(h.nodeCount) > h.dataSize)
+        fail("{}: {} nodes in {} bytes of node data: the store is corrupt", path, h.nodeCount,
+             h.dataSize);
+    const std::span<const uint8_t> packed(map_ + h.indexOffset, size_ - h.indexOffset);
+    if (checksum(packed) != h.indexChecksum)
         fail("{}: index checksum mismatch: the store is corrupt", path);
+    const std::vector<uint8_t> entries =
+        decompressIndex(packed, static_cast<uint64_t>(h.nodeCount) * kIndexEntrySize, path);
+    const std::span<const uint8_t> index(entries);
     index_.resize(static_cast<size_t>(h.nodeCount));
     for (int64_t i = 0; i < h.nodeCount; ++i) {
         IndexEntry& e = index_[static_cast<size_t>(i)];
         e = decodeIndexEntry(
             index.subspan(static_cast<size_t>(i) * kIndexEntrySize).first<kIndexEntrySize>());
-        if (e.offset > h.dataSize || e.size > h.dataSize - e.offset)
+        if (e.size == 0 || e.offset > h.dataSize || e.size > h.dataSize - e.offset)
             fail("{}: node {} lies outside the node data", path, i);
         if (!codecFromName(codecName(e.codec))) fail("{}: node {} has unknown codec", path, i);
     }

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstring>
 #include <xxhash.h>
+#include <zstd.h>
 
 namespace fovea {
 
@@ -58,6 +59,28 @@ constexpr size_t kChecksumOffset = kHeaderChecksumOffset;
 
 uint64_t checksum(std::span<const uint8_t> bytes) {
     return XXH3_64bits(bytes.data(), bytes.size());
+}
+
+std::vector<uint8_t> compressIndex(std::span<const uint8_t> entries) {
+    std::vector<uint8_t> out(ZSTD_compressBound(entries.size()));
+    const size_t size = ZSTD_compress(out.data(), out.size(), entries.data(), entries.size(), 9);
+    if (ZSTD_isError(size)) fail("index compression failed: {}", ZSTD_getErrorName(size));
+    out.resize(size);
+    return out;
+}
+
+std::vector<uint8_t> decompressIndex(std::span<const uint8_t> packed, uint64_t entriesBytes,
+                                     const std::string& name) {
+    const unsigned long long content = ZSTD_getFrameContentSize(packed.data(), packed.size());
+    if (content == ZSTD_CONTENTSIZE_ERROR || content == ZSTD_CONTENTSIZE_UNKNOWN ||
+        content != entriesBytes)
+        fail("{}: index is not a frame of {} entries: the store is corrupt", name,
+             entriesBytes / kIndexEntrySize);
+    std::vector<uint8_t> out(static_cast<size_t>(entriesBytes));
+    const size_t size = ZSTD_decompress(out.data(), out.size(), packed.data(), packed.size());
+    if (ZSTD_isError(size) || size != entriesBytes)
+        fail("{}: index does not decompress: the store is corrupt", name);
+    return out;
 }
 
 void encodeHeader(const StoreHeader& h, std::span<uint8_t, kHeaderSize> out) {

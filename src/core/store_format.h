@@ -8,13 +8,15 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <vector>
 
 namespace fovea {
 
 // The store file, version 1 (all little-endian):
 //   header  kHeaderSize bytes: the fields of StoreHeader, then an xxh3-64 of the bytes before it
-//   index   nodeCount entries of kIndexEntrySize bytes, in Layout index order
-//   data    the nodes' codes, each at its entry's offset from dataOffset
+//   data    the nodes' codes, each at its entry's offset from dataOffset (every code >= 1 byte)
+//   index   one zstd frame, to the end of the file, of nodeCount entries of kIndexEntrySize
+//           bytes in Layout index order
 // A reader checks the magic, the major version, both checksums and every bound before it trusts
 // an offset; each node's own checksum is checked when it is read or validated.
 inline constexpr char kStoreMagic[8] = {'F', 'O', 'V', 'E', 'A', 'S', 'T', 'O'};
@@ -87,6 +89,12 @@ void encodeIndexEntry(const IndexEntry& entry, std::span<uint8_t, kIndexEntrySiz
 IndexEntry decodeIndexEntry(std::span<const uint8_t, kIndexEntrySize> in);
 
 uint64_t checksum(std::span<const uint8_t> bytes);
+
+// The index on disk: entries compressed as one zstd frame.
+std::vector<uint8_t> compressIndex(std::span<const uint8_t> entries);
+// Throws Error (prefixed with `name`) unless `packed` is one frame of exactly `entriesBytes`.
+std::vector<uint8_t> decompressIndex(std::span<const uint8_t> packed, uint64_t entriesBytes,
+                                     const std::string& name);
 
 // The layout a header describes; throws Error when it contradicts the header's own fields.
 Layout layoutOf(const StoreHeader& header, const std::string& name);

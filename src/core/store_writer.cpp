@@ -38,8 +38,7 @@ StoreWriter::StoreWriter(const std::string& path, const StoreHeader& header, con
     header_.k = static_cast<uint8_t>(layout.k());
     header_.m = static_cast<uint16_t>(layout.m());
     header_.maxLayer = static_cast<uint8_t>(layout.maxLayer());
-    header_.indexOffset = kHeaderSize;
-    header_.dataOffset = kHeaderSize + static_cast<uint64_t>(header_.nodeCount) * kIndexEntrySize;
+    header_.dataOffset = kHeaderSize; // the index follows the data, once its size is known
     index_.resize(static_cast<size_t>(header_.nodeCount));
     added_.assign(static_cast<size_t>(header_.nodeCount), false);
     fd_ = ::open(tempPath_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
@@ -79,17 +78,22 @@ void StoreWriter::finish(int32_t valueMin, int32_t valueMax) {
     for (size_t i = 0; i < added_.size(); ++i)
         if (!added_[i]) fail("{}: node {} was never written", path_, i);
     std::vector<uint8_t> index(index_.size() * kIndexEntrySize);
-    for (size_t i = 0; i < index_.size(); ++i)
+    for (size_t i = 0; i < index_.size(); ++i) {
+        if (index_[i].size == 0) fail("{}: node {} has an empty code", path_, i);
         encodeIndexEntry(index_[i], std::span<uint8_t, kIndexEntrySize>(
                                         index.data() + i * kIndexEntrySize, kIndexEntrySize));
+    }
+    // Most entries are alike (all-zero nodes), so the index compresses to a few percent.
+    const std::vector<uint8_t> packed = compressIndex(index);
     header_.valueMin = valueMin;
     header_.valueMax = valueMax;
     header_.dataSize = dataSize_;
-    header_.fileSize = header_.dataOffset + dataSize_;
-    header_.indexChecksum = checksum(index);
+    header_.indexOffset = header_.dataOffset + dataSize_;
+    header_.fileSize = header_.indexOffset + packed.size();
+    header_.indexChecksum = checksum(packed);
     std::array<uint8_t, kHeaderSize> head{};
     encodeHeader(header_, head);
-    writeAll(fd_, index.data(), index.size(), header_.indexOffset, tempPath_);
+    writeAll(fd_, packed.data(), packed.size(), header_.indexOffset, tempPath_);
     writeAll(fd_, head.data(), head.size(), 0, tempPath_);
     if (::fsync(fd_) != 0) fail("{}: fsync failed: {}", tempPath_, std::strerror(errno));
     ::close(fd_);

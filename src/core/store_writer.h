@@ -25,6 +25,7 @@ public:
     // Writes the index and header, checks every node was added, and renames into place.
     void finish(int32_t valueMin, int32_t valueMax);
     uint64_t dataBytes() const { return dataSize_; }
+    uint64_t fileBytes() const { return header_.fileSize; } // after finish()
 
 private:
     void flush();

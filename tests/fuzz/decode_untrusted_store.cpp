@@ -6,6 +6,7 @@
 #include "error.h"
 #include "reconstruct.h"
 #include "store.h"
+#include "store_format.h"
 
 #include <cstddef>
 #include <cstdint>
@@ -23,27 +24,34 @@ void store(std::vector<uint8_t>& b, size_t at, uint64_t v) {
     std::memcpy(b.data() + at, &v, 8);
 }
 
+// Rewrites the node checksums, the index (recompressed) and the header checksum to match.
 void repair(std::vector<uint8_t>& b) {
     using namespace fovea;
     if (b.size() < kHeaderSize) return;
-    store(b, kFileSizeOffset, b.size());
     const uint64_t nodes = load(b, kNodeCountOffset);
     const uint64_t indexAt = load(b, kIndexOffsetOffset);
     const uint64_t dataAt = load(b, kDataOffsetOffset);
-    if (indexAt <= b.size() && nodes <= (b.size() - indexAt) / kIndexEntrySize) {
-        for (uint64_t i = 0; i < nodes; ++i) {
-            const size_t entry = static_cast<size_t>(indexAt + i * kIndexEntrySize);
-            const uint64_t offset = load(b, entry);
-            uint32_t size;
-            std::memcpy(&size, b.data() + entry + 8, 4);
-            if (dataAt <= b.size() && offset <= b.size() - dataAt &&
-                size <= b.size() - dataAt - offset)
-                store(b, entry + kEntryChecksumOffset,
-                      checksum({b.data() + dataAt + offset, size}));
+    if (indexAt <= b.size() && dataAt <= indexAt && nodes <= (uint64_t{1} << 20)) {
+        try {
+            std::vector<uint8_t> entries = decompressIndex({b.data() + indexAt, b.size() - indexAt},
+                                                           nodes * kIndexEntrySize, "fuzz");
+            for (uint64_t i = 0; i < nodes; ++i) {
+                const size_t entry = static_cast<size_t>(i * kIndexEntrySize);
+                const uint64_t offset = load(entries, entry);
+                uint32_t size;
+                std::memcpy(&size, entries.data() + entry + 8, 4);
+                if (offset <= indexAt - dataAt && size <= indexAt - dataAt - offset)
+                    store(entries, entry + kEntryChecksumOffset,
+                          checksum({b.data() + dataAt + offset, size}));
+            }
+            const std::vector<uint8_t> packed = compressIndex(entries);
+            b.resize(static_cast<size_t>(indexAt));
+            b.insert(b.end(), packed.begin(), packed.end());
+            store(b, kIndexChecksumOffset, checksum(packed));
+        } catch (const Error&) {
         }
-        store(b, kIndexChecksumOffset,
-              checksum({b.data() + indexAt, static_cast<size_t>(nodes * kIndexEntrySize)}));
     }
+    store(b, kFileSizeOffset, b.size());
     store(b, kHeaderChecksumOffset, checksum({b.data(), kHeaderChecksumOffset}));
 }
 
