@@ -37,7 +37,9 @@ void prep(benchmark::State& state, CodecId codec, Transform transform) {
     state.counters["layers"] = report.layout.maxLayer();
     const std::string key = fmt::format("{}/{}", codecName(codec), transformName(transform));
     g_results["bytes " + key] = static_cast<double>(report.storeBytes);
-    g_results["prep MB/s " + key] = voxelBytes / 1e6 / (report.seconds);
+    // The fastest of the repetitions: the first pays the first touch of the root cube.
+    double& best = g_results["prep MB/s " + key];
+    best = std::max(best, voxelBytes / 1e6 / report.seconds);
 }
 
 void decodeAll(benchmark::State& state, CodecId codec, Transform transform) {
@@ -86,7 +88,8 @@ int main(int argc, char** argv) {
                 fmt::format("{}/{}", codecName(codec), transformName(transform));
             benchmark::RegisterBenchmark(("prep/" + name).c_str(), prep, codec, transform)
                 ->Unit(benchmark::kMillisecond)
-                ->Iterations(1);
+                ->Iterations(1)
+                ->Repetitions(3);
             benchmark::RegisterBenchmark(("decode/" + name).c_str(), decodeAll, codec, transform)
                 ->Unit(benchmark::kMillisecond)
                 ->MinTime(0.5);
