@@ -25,49 +25,11 @@
 #include <optional>
 #include <string>
 #include <vector>
-#include <zlib.h>
 #include <zstd.h>
 
 namespace {
 
 using namespace fovea;
-
-// A u8 NIfTI-1 volume read with zlib (352-byte header, dims at byte 40, datatype at 70,
-// vox_offset at 108), independent of the readers so that this measures the codecs alone.
-struct RawVolume {
-    Dims dims{0, 0, 0};
-    std::vector<uint8_t> voxels;
-};
-
-std::optional<RawVolume> readNiftiU8(const std::string& path) {
-    gzFile file = gzopen(path.c_str(), "rb");
-    if (!file) return std::nullopt;
-    unsigned char header[352];
-    RawVolume volume;
-    bool ok = gzread(file, header, sizeof header) == static_cast<int>(sizeof header);
-    if (ok) {
-        int16_t dim[8], datatype = 0;
-        float voxOffset = 0;
-        std::memcpy(dim, header + 40, sizeof dim);
-        std::memcpy(&datatype, header + 70, sizeof datatype);
-        std::memcpy(&voxOffset, header + 108, sizeof voxOffset);
-        ok = datatype == 2 && dim[0] >= 3 && dim[1] > 0 && dim[2] > 0 && dim[3] > 0 &&
-             voxOffset >= 352;
-        if (ok) {
-            volume.dims = {dim[1], dim[2], dim[3]};
-            std::vector<unsigned char> skip(static_cast<size_t>(voxOffset) - 352);
-            ok = skip.empty() || gzread(file, skip.data(), static_cast<unsigned>(skip.size())) ==
-                                     static_cast<int>(skip.size());
-            volume.voxels.resize(static_cast<size_t>(voxelCount(volume.dims)));
-            ok = ok &&
-                 gzread(file, volume.voxels.data(), static_cast<unsigned>(volume.voxels.size())) ==
-                     static_cast<int>(volume.voxels.size());
-        }
-    }
-    gzclose(file);
-    if (!ok) return std::nullopt;
-    return volume;
-}
 
 // Every node of the store's layout, coefficients concatenated.
 struct Nodes {
@@ -87,8 +49,8 @@ struct Nodes {
     }
 };
 
-Nodes gatherStore(const RawVolume& volume, Transform transform) {
-    const Layout layout(volume.dims, LayoutParams{});
+Nodes gatherStore(const Volume& volume, Transform transform) {
+    const Layout layout(volume.info.dims, LayoutParams{});
     const int k = layout.k(), levels = layout.maxLayer();
     const int64_t side = layout.rootSide();
     Nodes out;
@@ -104,12 +66,14 @@ Nodes gatherStore(const RawVolume& volume, Transform transform) {
                         for (int64_t x = 0; x < side; ++x, ++i) {
                             const int64_t gx = rx * side + x, gy = ry * side + y,
                                           gz = rz * side + z;
-                            const bool inside =
-                                gx < volume.dims[0] && gy < volume.dims[1] && gz < volume.dims[2];
-                            cube[i] = inside
-                                          ? volume.voxels[static_cast<size_t>(
-                                                (gz * volume.dims[1] + gy) * volume.dims[0] + gx)]
-                                          : 0;
+                            const bool inside = gx < volume.info.dims[0] &&
+                                                gy < volume.info.dims[1] &&
+                                                gz < volume.info.dims[2];
+                            cube[i] =
+                                inside ? volume.voxels[static_cast<size_t>(
+                                             (gz * volume.info.dims[1] + gy) * volume.info.dims[0] +
+                                             gx)]
+                                       : 0;
                         }
                 forwardCube<int32_t>(transform, cube, side, levels);
                 for (int level = kAverageLevel; level < levels; ++level) {
@@ -151,6 +115,11 @@ Codes encodeAll(CodecId codec, const Nodes& nodes) {
     return codes;
 }
 
+// The u8 voxels as the file holds them.
+std::vector<uint8_t> voxelBytes(const Volume& volume) {
+    return {volume.voxels.begin(), volume.voxels.end()};
+}
+
 size_t zstdBytes(const std::vector<uint8_t>& raw, int level) {
     std::vector<uint8_t> out(ZSTD_compressBound(raw.size()));
     const size_t n = ZSTD_compress(out.data(), out.size(), raw.data(), raw.size(), level);
@@ -159,7 +128,7 @@ size_t zstdBytes(const std::vector<uint8_t>& raw, int level) {
 
 // Prepared once: the benchmarks measure the codecs, not the transform.
 struct Fixture {
-    RawVolume volume;
+    Volume volume;
     Nodes nodes;
     Codes rle, context;
 };
@@ -218,8 +187,8 @@ void sizesBench(benchmark::State& state) {
     const Fixture& f = *g_fixture;
     size_t z3 = 0, z19 = 0;
     for (auto _ : state) {
-        z3 = zstdBytes(f.volume.voxels, 3);
-        z19 = zstdBytes(f.volume.voxels, 19);
+        z3 = zstdBytes(voxelBytes(f.volume), 3);
+        z19 = zstdBytes(voxelBytes(f.volume), 19);
     }
     const auto rle = static_cast<double>(f.rle.bytes.size());
     const auto context = static_cast<double>(f.context.bytes.size());
@@ -246,7 +215,7 @@ int printContextInit() {
     // Trained on ch2 only: ch2better, the volume the benchmark measures, stays held out.
     for (const char* name : {"ch2.nii.gz"}) {
         const auto path = testing::mriPath(name);
-        const auto volume = path ? readNiftiU8(*path) : std::nullopt;
+        const auto volume = path ? testing::readMri(*path) : std::nullopt;
         if (!volume) {
             std::fprintf(stderr, "bench_codec: %s not found: cannot train\n", name);
             return 1;
@@ -268,7 +237,7 @@ int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i)
         if (std::strcmp(argv[i], "--print-context-init") == 0) return printContextInit();
     const auto path = testing::mriPath("ch2better.nii.gz");
-    auto volume = path ? readNiftiU8(*path) : std::nullopt;
+    auto volume = path ? testing::readMri(*path) : std::nullopt;
     if (!volume) {
         std::printf("bench_codec: ch2better.nii.gz (Debian mricron-data) not found: skipped\n");
         return 0;

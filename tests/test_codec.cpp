@@ -12,7 +12,6 @@
 #include <random>
 #include <string>
 #include <vector>
-#include <zlib.h>
 
 using namespace fovea;
 
@@ -87,35 +86,6 @@ template <typename T> std::vector<T> smooth(int k, T base, uint32_t seed) {
     return values;
 }
 
-// A u8 NIfTI-1 read with zlib, so that these tests do not depend on the readers.
-struct RawVolume {
-    Dims dims{0, 0, 0};
-    std::vector<uint8_t> voxels;
-};
-
-std::optional<RawVolume> readNiftiU8(const std::string& path) {
-    gzFile file = gzopen(path.c_str(), "rb");
-    if (!file) return std::nullopt;
-    unsigned char header[352];
-    RawVolume volume;
-    bool ok = gzread(file, header, sizeof header) == static_cast<int>(sizeof header);
-    int16_t dim[8] = {}, datatype = 0;
-    float voxOffset = 0;
-    std::memcpy(dim, header + 40, sizeof dim);
-    std::memcpy(&datatype, header + 70, sizeof datatype);
-    std::memcpy(&voxOffset, header + 108, sizeof voxOffset);
-    ok = ok && datatype == 2 && dim[1] > 0 && dim[2] > 0 && dim[3] > 0 && voxOffset == 352;
-    if (ok) {
-        volume.dims = {dim[1], dim[2], dim[3]};
-        volume.voxels.resize(static_cast<size_t>(voxelCount(volume.dims)));
-        ok = gzread(file, volume.voxels.data(), static_cast<unsigned>(volume.voxels.size())) ==
-             static_cast<int>(volume.voxels.size());
-    }
-    gzclose(file);
-    if (!ok) return std::nullopt;
-    return volume;
-}
-
 struct MriNode {
     NodeShape shape;
     std::vector<int64_t> values;
@@ -125,10 +95,10 @@ struct MriNode {
 // file is absent.
 std::vector<MriNode> mriNodes(Transform transform) {
     const auto path = fovea::testing::mriPath("ch2.nii.gz");
-    const auto volume = path ? readNiftiU8(*path) : std::nullopt;
+    const auto volume = path ? fovea::testing::readMri(*path) : std::nullopt;
     std::vector<MriNode> nodes;
     if (!volume) return nodes;
-    const Layout layout(volume->dims, LayoutParams{});
+    const Layout layout(volume->info.dims, LayoutParams{});
     const int k = layout.k(), levels = layout.maxLayer();
     const int64_t side = layout.rootSide();
     std::vector<int64_t> cube(static_cast<size_t>(side * side * side));
@@ -142,7 +112,7 @@ std::vector<MriNode> mriNodes(Transform transform) {
                         for (int64_t x = 0; x < side; ++x, ++i) {
                             const int64_t gx = rx * side + x, gy = ry * side + y,
                                           gz = rz * side + z;
-                            const Dims& d = volume->dims;
+                            const Dims& d = volume->info.dims;
                             cube[i] = gx < d[0] && gy < d[1] && gz < d[2]
                                           ? volume->voxels[static_cast<size_t>(
                                                 (gz * d[1] + gy) * d[0] + gx)]

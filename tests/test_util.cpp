@@ -1,5 +1,8 @@
 #include "test_util.h"
 
+#include "error.h"
+#include "readers.h"
+
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -27,6 +30,15 @@ std::optional<std::string> mriPath(const std::string& name) {
         std::filesystem::path(dir ? dir : "/usr/share/mricron/templates") / name;
     if (!std::filesystem::exists(path)) return std::nullopt;
     return path.string();
+}
+
+std::optional<Volume> readMri(const std::string& path) {
+    try {
+        auto source = openVolume(path);
+        return readAll(*source);
+    } catch (const Error&) {
+        return std::nullopt;
+    }
 }
 
 Volume seededVolume(const Dims& dims, VoxelType type, uint32_t seed) {

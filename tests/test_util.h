@@ -27,6 +27,10 @@ private:
 // Path of an MRI head of Debian's mricron-data (ch2.nii.gz, ch2better.nii.gz), if installed.
 std::optional<std::string> mriPath(const std::string& name);
 
+// A whole volume file read through the readers (the MRI heads for codec tests and benchmarks),
+// or nothing when the file is absent or unreadable.
+std::optional<Volume> readMri(const std::string& path);
+
 // A seeded volume of smooth structure plus noise, so that wavelets and codecs see realistic data.
 Volume seededVolume(const Dims& dims, VoxelType type, uint32_t seed);
 
