@@ -91,7 +91,8 @@ TEST(Store, lossyModeKeepsEveryVoxelWithinTheStatedError) {
     TempDir dir;
     const Volume volume = fovea::testing::seededVolume({48, 40, 36}, VoxelType::U16, 3);
     uint64_t previous = 0;
-    for (int32_t e : {0, 1, 4, 16}) {
+    // Bounds of 1 or 2 come out lossless here: the lifting's floors alone move voxels by up to 2.
+    for (int32_t e : {0, 2, 4, 16, 64}) {
         PrepOptions options;
         options.maxError = e;
         const Volume back = prepareAndReconstruct(volume, options, dir.file("l.fvs"));
@@ -99,15 +100,34 @@ TEST(Store, lossyModeKeepsEveryVoxelWithinTheStatedError) {
         for (size_t i = 0; i < volume.voxels.size(); ++i)
             worst = std::max<int64_t>(worst, std::abs(int64_t{back.voxels[i]} - volume.voxels[i]));
         EXPECT_LE(worst, e);
-        if (e > 0) {
+        if (e >= 4) {
             EXPECT_GT(worst, 0);
         }
-        const uint64_t bytes = Store::open(dir.file("l.fvs")).fileSize();
-        if (previous) {
+        const Store store = Store::open(dir.file("l.fvs"));
+        EXPECT_EQ(store.header().maxError, e);
+        EXPECT_EQ(store.header().measuredError, worst); // the header states what was measured
+        EXPECT_TRUE(validateStore(store, true).ok());
+        const uint64_t bytes = store.fileSize();
+        if (previous && e >= 4) {
             EXPECT_LT(bytes, previous) << "a larger error bound should cost fewer bytes";
         }
         previous = bytes;
     }
+}
+
+TEST(Store, lossyModeHoldsItsBoundForTheThesisTransformAndEdgePadding) {
+    TempDir dir;
+    const Volume volume = fovea::testing::seededVolume({40, 33, 17}, VoxelType::I16, 13);
+    PrepOptions options;
+    options.transform = Transform::Thesis;
+    options.pad = PadMode::Edge;
+    options.maxError = 24;
+    const Volume back = prepareAndReconstruct(volume, options, dir.file("t.fvs"));
+    int64_t worst = 0;
+    for (size_t i = 0; i < volume.voxels.size(); ++i)
+        worst = std::max<int64_t>(worst, std::abs(int64_t{back.voxels[i]} - volume.voxels[i]));
+    EXPECT_LE(worst, 24);
+    EXPECT_GT(worst, 0);
 }
 
 TEST(Store, coarserLayersAreMeansOfTheFinerLayer) {

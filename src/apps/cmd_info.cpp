@@ -48,6 +48,7 @@ int runInfo(const std::string& path, bool json) {
             {"m", h.m},
             {"layers", h.maxLayer},
             {"max_error", h.maxError},
+            {"measured_error", h.measuredError},
             {"value_range", {h.valueMin, h.valueMax}},
             {"nodes", h.nodeCount},
             {"file_bytes", store.fileSize()},
@@ -69,7 +70,9 @@ int runInfo(const std::string& path, bool json) {
                h.valueMax, voxelTypeName(h.storedType), h.scale, h.offset);
     fmt::print("  transform   {} ({}-bit coefficients){}\n", transformName(h.transform),
                h.coefficientBits,
-               h.maxError > 0 ? fmt::format(", lossy: max error {}", h.maxError) : ", lossless");
+               h.maxError > 0 ? fmt::format(", lossy: error at most {} (measured {})", h.maxError,
+                                            h.measuredError)
+                              : ", lossless");
     fmt::print("  octree      k = {}, m = {}, L = {} layers, {} roots, {} nodes\n", h.k, h.m,
                h.maxLayer, layout.rootCount(), h.nodeCount);
     fmt::print("  codec       {}\n\n", codecName(h.codec));

@@ -76,6 +76,9 @@ int runPrep(const PrepArgs& args) {
             {"seconds", report.seconds},
             {"mb_per_s", throughput},
             {"peak_rss_bytes", peakRssBytes()},
+            {"max_error", args.maxError},
+            {"measured_error", report.measuredError},
+            {"roots_refined", report.rootsRefined},
         };
         fmt::print("{}\n", j.dump(2));
     } else {
@@ -88,6 +91,11 @@ int runPrep(const PrepArgs& args) {
         fmt::print("  {:.2f} s, {:.1f} MB/s of voxels, ratio {:.2f}:1, peak RSS {}\n",
                    report.seconds, throughput, sourceBytes / static_cast<double>(report.storeBytes),
                    humanBytes(peakRssBytes()));
+        if (args.maxError > 0)
+            fmt::print("  lossy: every voxel within {} of the original (largest error {}; {} of "
+                       "{} roots needed finer steps)\n",
+                       args.maxError, report.measuredError, report.rootsRefined,
+                       report.layout.rootCount());
     }
     return 0;
 }

@@ -54,16 +54,77 @@ public:
         : source_(source), layout_(layout), options_(options), writer_(writer), report_(report),
           side_(layout.rootSide()), cell_(layout.maxLayer() > 0 ? 2 * layout.k() : layout.k()) {
         cube_ = LargeBuffer<T>(static_cast<size_t>(side_ * side_ * side_));
+        if (options_.maxError > 0) { // the lossy mode checks its error against the original
+            original_ = LargeBuffer<T>(cube_.size());
+            rebuilt_ = LargeBuffer<T>(cube_.size());
+        }
         node_.resize(static_cast<size_t>(kSubbands * layout.k() * layout.k() * layout.k()));
         code_.reserve(node_.size() * sizeof(T) * 2);
     }
 
     void prepare(const NodeKey& root) {
         const Dims extent = loadRoot(root);
+        if (options_.maxError > 0) std::copy(cube_.begin(), cube_.end(), original_.begin());
         // Zero padding stays zero under both transforms: only the data's cells are computed.
         forwardCube<T>(options_.transform, cube_, side_, layout_.maxLayer(),
                        options_.pad == PadMode::Zero ? extent : Dims{side_, side_, side_});
+        steps_ = options_.maxError > 0 ? chooseSteps(extent) : initialSteps(0, 0);
         writeNodes(root);
+    }
+
+    // The coarsest steps (from initialSteps, halved as needed) under which every voxel of the
+    // root's data, rebuilt from the quantized coefficients, is within maxError of the original.
+    std::array<int32_t, kMaxLayers> chooseSteps(const Dims& extent) {
+        const int levels = layout_.maxLayer();
+        std::array<int32_t, kMaxLayers> steps = initialSteps(options_.maxError, levels);
+        for (int attempt = 0;; ++attempt) {
+            const bool lossless =
+                std::all_of(steps.begin(), steps.end(), [](int32_t s) { return s == 1; });
+            if (lossless) {
+                if (attempt > 0) ++report_.rootsRefined;
+                return steps;
+            }
+            std::copy(cube_.begin(), cube_.end(), rebuilt_.begin());
+            for (int level = 0; level < levels; ++level)
+                if (steps[static_cast<size_t>(level)] > 1)
+                    quantizeLevel(level, steps[static_cast<size_t>(level)]);
+            inverseCube<T>(options_.transform, rebuilt_, side_, levels, levels);
+            const int64_t error = maxError(extent);
+            if (error <= options_.maxError) {
+                report_.measuredError =
+                    std::max(report_.measuredError, static_cast<int32_t>(error));
+                if (attempt > 0) ++report_.rootsRefined;
+                return steps;
+            }
+            for (auto& s : steps) s = std::max(1, s / 2);
+        }
+    }
+
+    // Replaces level `level`'s details in rebuilt_ by their quantized values (index x step).
+    void quantizeLevel(int level, int32_t step) {
+        const int64_t st = int64_t{1} << (layout_.maxLayer() - level - 1); // subband offset
+        for (int64_t z = 0; z < side_; z += st)
+            for (int64_t y = 0; y < side_; y += st) {
+                T* row = rebuilt_.data() + (z * side_ + y) * side_;
+                // Offsets that are multiples of 2·st on every axis hold coarser coefficients.
+                const bool coarseRow = (z / st) % 2 == 0 && (y / st) % 2 == 0;
+                for (int64_t x = coarseRow ? st : 0; x < side_; x += coarseRow ? 2 * st : st)
+                    row[x] = static_cast<T>(quantizeDetail(row[x], step) * step);
+            }
+    }
+
+    int64_t maxError(const Dims& extent) const {
+        int64_t worst = 0;
+        for (int64_t z = 0; z < extent[2]; ++z)
+            for (int64_t y = 0; y < extent[1]; ++y) {
+                const size_t row = static_cast<size_t>((z * side_ + y) * side_);
+                for (int64_t x = 0; x < extent[0]; ++x) {
+                    const int64_t d = static_cast<int64_t>(rebuilt_[row + static_cast<size_t>(x)]) -
+                                      static_cast<int64_t>(original_[row + static_cast<size_t>(x)]);
+                    worst = std::max(worst, d < 0 ? -d : d);
+                }
+            }
+        return worst;
     }
 
     int32_t valueMin() const { return valueMin_; }
@@ -99,12 +160,7 @@ private:
                         }
                         ranges_.add(x0 / cell_, y / cell_, (z0 + z) / cell_, lo, hi);
                     }
-                    if (options_.maxError > 0) {
-                        for (int64_t x = 0; x < size[0]; ++x)
-                            out[x] = static_cast<T>(quantizeVoxel(row[x], options_.maxError));
-                    } else {
-                        for (int64_t x = 0; x < size[0]; ++x) out[x] = static_cast<T>(row[x]);
-                    }
+                    for (int64_t x = 0; x < size[0]; ++x) out[x] = static_cast<T>(row[x]);
                 }
             report_.originalVoxels += nz * slice;
         }
@@ -180,9 +236,21 @@ private:
                         std::span<T> coefficients(node_.data(), count);
                         gatherNode<T>(cube_, side_, levels, k, local, coefficients);
                         code_.clear();
+                        const int32_t step =
+                            level == kAverageLevel ? 1 : steps_[static_cast<size_t>(level)];
+                        bool quantized = false;
+                        if (step > 1) {
+                            for (T& v : coefficients) v = static_cast<T>(quantizeDetail(v, step));
+                            quantized = !std::all_of(coefficients.begin(), coefficients.end(),
+                                                     [](T v) { return v == 0; });
+                        }
+                        if (quantized) { // the step travels with the node
+                            code_.push_back(static_cast<uint8_t>(step & 0xff));
+                            code_.push_back(static_cast<uint8_t>(step >> 8));
+                        }
                         encodeNode(options_.codec, NodeShape{k, layout_.blocksIn(global), level},
                                    std::span<const T>(coefficients), code_);
-                        uint8_t flags = 0;
+                        uint8_t flags = quantized ? static_cast<uint8_t>(NodeFlag::Quantized) : 0;
                         if (std::all_of(coefficients.begin(), coefficients.end(),
                                         [](T v) { return v == 0; })) {
                             flags |= static_cast<uint8_t>(NodeFlag::AllZero);
@@ -220,6 +288,8 @@ private:
     const int64_t side_;
     const int64_t cell_; // footprint side of a finest-level node, in voxels
     LargeBuffer<T> cube_;
+    LargeBuffer<T> original_, rebuilt_; // lossy mode only
+    std::array<int32_t, kMaxLayers> steps_{};
     Dims dirty_{0, 0, 0}; // the box of the cube that may hold nonzero values
     std::vector<int32_t> slab_;
     std::vector<T> node_;
@@ -249,7 +319,7 @@ void prepareRoots(VolumeSource& source, const Layout& layout, const PrepOptions&
                     std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
                 if (options.progress) options.progress(progress);
             }
-    writer.finish(preparer.valueMin(), preparer.valueMax());
+    writer.finish(preparer.valueMin(), preparer.valueMax(), report.measuredError);
 }
 
 } // namespace
@@ -258,8 +328,8 @@ PrepReport prepareStore(VolumeSource& source, const std::string& outPath,
                         const PrepOptions& options) {
     const auto start = std::chrono::steady_clock::now();
     const VolumeInfo& info = source.info();
-    if (options.maxError < 0 || options.maxError > (1 << 20))
-        fail("--max-error {}: must be from 0 to {}", options.maxError, 1 << 20);
+    if (options.maxError < 0 || options.maxError > kMaxStatedError)
+        fail("--max-error {}: must be from 0 to {}", options.maxError, kMaxStatedError);
     PrepReport report;
     report.layout = Layout(info.dims, options.layout);
     report.coefficientBits =
@@ -281,8 +351,6 @@ PrepReport prepareStore(VolumeSource& source, const std::string& outPath,
     header.codec = options.codec;
     header.scale = info.scale;
     header.offset = info.offset;
-    header.quantStep = 2 * options.maxError + 1;
-    header.quantBase = 0;
     header.maxError = options.maxError;
     header.description = info.description;
 

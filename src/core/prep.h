@@ -26,8 +26,8 @@ struct PrepOptions {
     Transform transform = Transform::Lifting;
     CodecId codec = CodecId::Context;
     PadMode pad = PadMode::Zero;
-    // Lossy mode: voxels are quantized to multiples of 2·maxError + 1 before the transform, so
-    // that every reconstructed voxel is within maxError of the original (0: lossless).
+    // Lossy mode: detail coefficients are quantized per level (quantizer.h), with steps chosen
+    // per root so that every reconstructed voxel is within maxError of the original (0: lossless).
     int32_t maxError = 0;
     std::function<void(const PrepProgress&)> progress; // called after each root
 };
@@ -39,6 +39,8 @@ struct PrepReport {
     uint64_t dataBytes = 0;
     std::array<uint64_t, kMaxLayers + 1> bytesPerLevel{}; // [0] average blocks, [j + 1] level j
     int64_t allZeroNodes = 0;
+    int32_t measuredError = 0; // lossy mode: the largest error any voxel has
+    int64_t rootsRefined = 0;  // lossy mode: roots whose first steps had to be halved
     int64_t originalVoxels = 0;
     double seconds = 0.0;
 };

@@ -1,23 +1,36 @@
 #pragma once
 
+#include "layout.h"
+
+#include <array>
 #include <cstdint>
 
 namespace fovea {
 
-// The lossy mode's quantizer: voxel v is coded as q = ⌊(v + e) / (2e + 1)⌋ and reconstructed as
-// q·(2e + 1), so |v - q·(2e + 1)| <= e for every voxel, and so for every average of voxels at a
-// coarser layer. e = 0 is the identity.
-inline int64_t floorDiv(int64_t a, int64_t b) {
-    const int64_t q = a / b;
-    return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+// The lossy mode's per-level quantizer. A detail coefficient d of level j is coded as the index
+// i = round(d / q_j) (ties away from zero) and rebuilt as i·q_j; average blocks stay exact.
+// The steps q_j are chosen per root: preparation rebuilds the root from the quantized
+// coefficients, and while any voxel lies more than the stated error from the original it halves
+// the steps and tries again (all steps 1 is lossless), so the bound holds for every voxel.
+inline int64_t quantizeDetail(int64_t d, int64_t step) {
+    if (step <= 1) return d;
+    const int64_t magnitude = (d < 0 ? -d : d) + step / 2;
+    return d < 0 ? -(magnitude / step) : magnitude / step;
 }
 
-inline int32_t quantizeVoxel(int32_t voxel, int32_t maxError) {
-    return static_cast<int32_t>(floorDiv(int64_t{voxel} + maxError, 2 * int64_t{maxError} + 1));
-}
+inline constexpr int32_t kMaxQuantizerStep = 65535; // steps travel as u16 in a node's code
+inline constexpr int32_t kMaxStatedError = 20000;
 
-inline int64_t dequantizeVoxel(int64_t coded, int32_t step, int32_t base) {
-    return coded * step + base;
+// First steps to try for a bound of maxError voxel units: the finest level, which holds 7/8 of
+// the coefficients, gets most of the error budget, the next level some, coarser levels none (a
+// coarse error reaches every voxel below it).
+inline std::array<int32_t, kMaxLayers> initialSteps(int32_t maxError, int levels) {
+    std::array<int32_t, kMaxLayers> steps;
+    steps.fill(1);
+    if (maxError <= 0 || levels == 0) return steps;
+    steps[static_cast<size_t>(levels - 1)] = std::max<int32_t>(1, maxError * 6 / 5);
+    if (levels >= 2) steps[static_cast<size_t>(levels - 2)] = std::max<int32_t>(1, maxError / 3);
+    return steps;
 }
 
 } // namespace fovea

@@ -2,7 +2,6 @@
 
 #include "error.h"
 #include "large_buffer.h"
-#include "quantizer.h"
 
 #include <algorithm>
 #include <vector>
@@ -10,6 +9,11 @@
 namespace fovea {
 
 namespace {
+
+int64_t floorDiv(int64_t a, int64_t b) {
+    const int64_t q = a / b;
+    return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
 
 template <typename T> Volume reconstructAs(const Store& store, int layer) {
     const Layout& layout = store.layout();
@@ -68,9 +72,7 @@ template <typename T> Volume reconstructAs(const Store& store, int layer) {
                             const int64_t ox = rx * rootLayerSide + x;
                             if (ox >= out.info.dims[0]) break;
                             const T v = cube[static_cast<size_t>(((z * side + y) * side + x) * st)];
-                            const int64_t voxel =
-                                dequantizeVoxel(floorDiv(static_cast<int64_t>(v), divisor),
-                                                h.quantStep, h.quantBase);
+                            const int64_t voxel = floorDiv(static_cast<int64_t>(v), divisor);
                             out.voxels[static_cast<size_t>(out.index(ox, oy, oz))] =
                                 static_cast<int32_t>(std::clamp(voxel, lo, hi));
                         }

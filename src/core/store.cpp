@@ -7,6 +7,7 @@
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
+#include <type_traits>
 #include <unistd.h>
 #include <utility>
 
@@ -126,7 +127,19 @@ template <typename T> void Store::decodeAs(int64_t index, std::span<T> out) cons
     if (!verifyNode(index))
         fail("{}: node {} checksum mismatch: the store is corrupt", path_, index);
     const NodeShape shape{layout_.k(), layout_.blocksIn(key), key.level};
-    decodeNode(entry(index).codec, shape, code(index), out);
+    std::span<const uint8_t> bytes = code(index);
+    if (!entry(index).has(NodeFlag::Quantized)) {
+        decodeNode(entry(index).codec, shape, bytes, out);
+        return;
+    }
+    // Lossy mode: a u16 step, then the code of the indices; the values are index x step.
+    if (key.level == kAverageLevel || bytes.size() < 2)
+        fail("{}: node {}: malformed quantized node", path_, index);
+    const uint32_t step = uint32_t{bytes[0]} | uint32_t{bytes[1]} << 8;
+    if (step < 2) fail("{}: node {}: quantizer step {} is not a step", path_, index, step);
+    decodeNode(entry(index).codec, shape, bytes.subspan(2), out);
+    using U = std::make_unsigned_t<T>;
+    for (T& v : out) v = static_cast<T>(static_cast<U>(v) * step); // wraps on hostile data
 }
 
 void Store::decode(int64_t index, std::span<int32_t> out) const {

@@ -106,8 +106,8 @@ void encodeHeader(const StoreHeader& h, std::span<uint8_t, kHeaderSize> out) {
     w.put(uint32_t{0});
     w.put(h.scale);
     w.put(h.offset);
-    w.put(h.quantStep);
-    w.put(h.quantBase);
+    w.put(h.measuredError);
+    w.put(int32_t{0});
     w.put(h.maxError);
     w.put(h.valueMin);
     w.put(h.valueMax);
@@ -162,8 +162,8 @@ StoreHeader decodeHeader(std::span<const uint8_t> bytes, const std::string& name
     r.get<uint32_t>();
     h.scale = r.get<double>();
     h.offset = r.get<double>();
-    h.quantStep = r.get<int32_t>();
-    h.quantBase = r.get<int32_t>();
+    h.measuredError = r.get<int32_t>();
+    r.get<int32_t>();
     h.maxError = r.get<int32_t>();
     h.valueMin = r.get<int32_t>();
     h.valueMax = r.get<int32_t>();
@@ -200,7 +200,8 @@ StoreHeader decodeHeader(std::span<const uint8_t> bytes, const std::string& name
         if (!(s > 0.0) || !std::isfinite(s)) fail("{}: spacing must be positive", name);
     if (!std::isfinite(h.scale) || !std::isfinite(h.offset))
         fail("{}: scale/offset not finite", name);
-    if (h.quantStep < 1) fail("{}: quantizer step {} must be at least 1", name, h.quantStep);
+    if (h.maxError < 0 || h.measuredError < 0 || h.measuredError > h.maxError)
+        fail("{}: error bound {} (measured {}) is inconsistent", name, h.maxError, h.measuredError);
     if (h.valueMin > h.valueMax)
         fail("{}: value range {}..{} is empty", name, h.valueMin, h.valueMax);
     return h;

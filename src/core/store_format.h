@@ -52,10 +52,9 @@ struct StoreHeader {
     uint16_t m = 16;
     double scale = 1.0; // physical = voxel * scale + offset
     double offset = 0.0;
-    int32_t quantStep = 1; // voxel = coded value * quantStep + quantBase (1, 0 when lossless)
-    int32_t quantBase = 0;
-    int32_t maxError = 0; // stated bound on |voxel - original| (0: lossless)
-    int32_t valueMin = 0; // voxel range of the original extent
+    int32_t measuredError = 0; // largest |voxel - original| found while preparing
+    int32_t maxError = 0;      // stated bound on |voxel - original| (0: lossless)
+    int32_t valueMin = 0;      // voxel range of the original extent
     int32_t valueMax = 0;
     int64_t nodeCount = 0;
     uint64_t indexOffset = 0;
@@ -67,8 +66,9 @@ struct StoreHeader {
 };
 
 enum class NodeFlag : uint8_t {
-    AllZero = 1, // every coefficient is zero
-    Outside = 2, // the footprint holds no voxel of the original extent
+    AllZero = 1,   // every coefficient is zero
+    Outside = 2,   // the footprint holds no voxel of the original extent
+    Quantized = 4, // lossy mode: the code is a u16 step (little-endian), then the indices' code
 };
 
 struct IndexEntry {

@@ -73,7 +73,7 @@ void StoreWriter::addNode(int64_t index, CodecId codec, std::span<const uint8_t>
     if (buffer_.size() >= kFlushBytes) flush();
 }
 
-void StoreWriter::finish(int32_t valueMin, int32_t valueMax) {
+void StoreWriter::finish(int32_t valueMin, int32_t valueMax, int32_t measuredError) {
     flush();
     for (size_t i = 0; i < added_.size(); ++i)
         if (!added_[i]) fail("{}: node {} was never written", path_, i);
@@ -86,6 +86,7 @@ void StoreWriter::finish(int32_t valueMin, int32_t valueMax) {
     // Most entries are alike (all-zero nodes), so the index compresses to a few percent.
     const std::vector<uint8_t> packed = compressIndex(index);
     header_.valueMin = valueMin;
+    header_.measuredError = measuredError;
     header_.valueMax = valueMax;
     header_.dataSize = dataSize_;
     header_.indexOffset = header_.dataOffset + dataSize_;

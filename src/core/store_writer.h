@@ -23,7 +23,7 @@ public:
     void addNode(int64_t index, CodecId codec, std::span<const uint8_t> code, uint8_t flags,
                  int32_t valueMin, int32_t valueMax);
     // Writes the index and header, checks every node was added, and renames into place.
-    void finish(int32_t valueMin, int32_t valueMax);
+    void finish(int32_t valueMin, int32_t valueMax, int32_t measuredError);
     uint64_t dataBytes() const { return dataSize_; }
     uint64_t fileBytes() const { return header_.fileSize; } // after finish()
 
