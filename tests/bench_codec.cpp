@@ -50,51 +50,14 @@ struct Nodes {
 };
 
 Nodes gatherStore(const Volume& volume, Transform transform) {
-    const Layout layout(volume.info.dims, LayoutParams{});
-    const int k = layout.k(), levels = layout.maxLayer();
-    const int64_t side = layout.rootSide();
     Nodes out;
-    out.coefficients.reserve(static_cast<size_t>(layout.rootCount() * side * side * side));
-    std::vector<int32_t> cube(static_cast<size_t>(side * side * side));
-    const Dims grid = layout.rootGrid();
-    for (int64_t rz = 0; rz < grid[2]; ++rz)
-        for (int64_t ry = 0; ry < grid[1]; ++ry)
-            for (int64_t rx = 0; rx < grid[0]; ++rx) {
-                size_t i = 0;
-                for (int64_t z = 0; z < side; ++z)
-                    for (int64_t y = 0; y < side; ++y)
-                        for (int64_t x = 0; x < side; ++x, ++i) {
-                            const int64_t gx = rx * side + x, gy = ry * side + y,
-                                          gz = rz * side + z;
-                            const bool inside = gx < volume.info.dims[0] &&
-                                                gy < volume.info.dims[1] &&
-                                                gz < volume.info.dims[2];
-                            cube[i] =
-                                inside ? volume.voxels[static_cast<size_t>(
-                                             (gz * volume.info.dims[1] + gy) * volume.info.dims[0] +
-                                             gx)]
-                                       : 0;
-                        }
-                forwardCube<int32_t>(transform, cube, side, levels);
-                for (int level = kAverageLevel; level < levels; ++level) {
-                    const int32_t n = level == kAverageLevel ? 1 : int32_t{1} << level;
-                    const int blocks = level == kAverageLevel ? 1 : kSubbands;
-                    const size_t count = static_cast<size_t>(blocks) * k * k * k;
-                    for (int32_t z = 0; z < n; ++z)
-                        for (int32_t y = 0; y < n; ++y)
-                            for (int32_t x = 0; x < n; ++x) {
-                                Nodes::Node node{NodeShape{k, blocks, level},
-                                                 out.coefficients.size(), count, true};
-                                out.coefficients.resize(node.offset + count);
-                                std::span<int32_t> dst(out.coefficients.data() + node.offset,
-                                                       count);
-                                gatherNode<int32_t>(cube, side, levels, k, NodeKey{level, x, y, z},
-                                                    dst);
-                                for (const int32_t v : dst) node.zero = node.zero && v == 0;
-                                out.nodes.push_back(node);
-                            }
-                }
-            }
+    testing::forEachStoredNode(
+        volume, transform, [&](const NodeShape& shape, std::span<const int32_t> values) {
+            Nodes::Node node{shape, out.coefficients.size(), values.size(), true};
+            out.coefficients.insert(out.coefficients.end(), values.begin(), values.end());
+            for (const int32_t v : values) node.zero = node.zero && v == 0;
+            out.nodes.push_back(node);
+        });
     return out;
 }
 

@@ -98,40 +98,10 @@ std::vector<MriNode> mriNodes(Transform transform) {
     const auto volume = path ? fovea::testing::readMri(*path) : std::nullopt;
     std::vector<MriNode> nodes;
     if (!volume) return nodes;
-    const Layout layout(volume->info.dims, LayoutParams{});
-    const int k = layout.k(), levels = layout.maxLayer();
-    const int64_t side = layout.rootSide();
-    std::vector<int64_t> cube(static_cast<size_t>(side * side * side));
-    const Dims grid = layout.rootGrid();
-    for (int64_t rz = 0; rz < grid[2]; ++rz)
-        for (int64_t ry = 0; ry < grid[1]; ++ry)
-            for (int64_t rx = 0; rx < grid[0]; ++rx) {
-                size_t i = 0;
-                for (int64_t z = 0; z < side; ++z)
-                    for (int64_t y = 0; y < side; ++y)
-                        for (int64_t x = 0; x < side; ++x, ++i) {
-                            const int64_t gx = rx * side + x, gy = ry * side + y,
-                                          gz = rz * side + z;
-                            const Dims& d = volume->info.dims;
-                            cube[i] = gx < d[0] && gy < d[1] && gz < d[2]
-                                          ? volume->voxels[static_cast<size_t>(
-                                                (gz * d[1] + gy) * d[0] + gx)]
-                                          : 0;
-                        }
-                forwardCube<int64_t>(transform, cube, side, levels);
-                for (int level = kAverageLevel; level < levels; ++level) {
-                    const int32_t n = level == kAverageLevel ? 1 : int32_t{1} << level;
-                    const NodeShape shape{k, level == kAverageLevel ? 1 : kSubbands, level};
-                    for (int32_t z = 0; z < n; ++z)
-                        for (int32_t y = 0; y < n; ++y)
-                            for (int32_t x = 0; x < n; ++x) {
-                                MriNode node{shape, std::vector<int64_t>(countOf(shape))};
-                                gatherNode<int64_t>(cube, side, levels, k, NodeKey{level, x, y, z},
-                                                    node.values);
-                                nodes.push_back(std::move(node));
-                            }
-                }
-            }
+    fovea::testing::forEachStoredNode(
+        *volume, transform, [&](const NodeShape& shape, std::span<const int32_t> values) {
+            nodes.push_back(MriNode{shape, std::vector<int64_t>(values.begin(), values.end())});
+        });
     return nodes;
 }
 

@@ -1,7 +1,9 @@
 #include "test_util.h"
 
 #include "error.h"
+#include "prep.h"
 #include "readers.h"
+#include "store.h"
 
 #include <cmath>
 #include <cstdlib>
@@ -38,6 +40,26 @@ std::optional<Volume> readMri(const std::string& path) {
         return readAll(*source);
     } catch (const Error&) {
         return std::nullopt;
+    }
+}
+
+void forEachStoredNode(
+    const Volume& volume, Transform transform,
+    const std::function<void(const NodeShape&, std::span<const int32_t>)>& visit) {
+    TempDir dir;
+    MemorySource source(volume);
+    PrepOptions options;
+    options.transform = transform;
+    options.codec = CodecId::Rle;
+    prepareStore(source, dir.file("nodes.fvs"), options);
+    const Store store = Store::open(dir.file("nodes.fvs"));
+    const Layout& layout = store.layout();
+    std::vector<int32_t> values;
+    for (int64_t i = 0; i < layout.nodeCount(); ++i) {
+        const NodeKey key = layout.keyOf(i);
+        values.resize(static_cast<size_t>(layout.coefficientsIn(key)));
+        store.decode(i, values);
+        visit(NodeShape{layout.k(), layout.blocksIn(key), key.level}, values);
     }
 }
 

@@ -1,11 +1,15 @@
 #pragma once
 
+#include "codec.h"
+#include "haar.h"
 #include "volume.h"
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <random>
+#include <span>
 #include <string>
 
 namespace fovea::testing {
@@ -30,6 +34,13 @@ std::optional<std::string> mriPath(const std::string& name);
 // A whole volume file read through the readers (the MRI heads for codec tests and benchmarks),
 // or nothing when the file is absent or unreadable.
 std::optional<Volume> readMri(const std::string& path);
+
+// Visits every node of `volume` in the default layout (k = 8, m = 16) in index order, with the
+// coefficients the store holds for it: prepared through prepareStore (lossless, rle) into a
+// temporary store and decoded back, so tests and benchmarks reuse the product's own path.
+void forEachStoredNode(
+    const Volume& volume, Transform transform,
+    const std::function<void(const NodeShape&, std::span<const int32_t>)>& visit);
 
 // A seeded volume of smooth structure plus noise, so that wavelets and codecs see realistic data.
 Volume seededVolume(const Dims& dims, VoxelType type, uint32_t seed);
