@@ -142,13 +142,8 @@ MetaHeader parseHeader(std::string_view text, bool textIsWholeFile, const std::s
     DataSpec& spec = header.spec;
     VolumeInfo& info = spec.info;
     info.sourceType = *type;
-    info.dims = {sizes[0], sizes[1], *ndims == 3 ? sizes[2] : 1};
-    validateDims(info.dims, voxelTypeBytes(info.sourceType), what);
-    const std::vector<double>& lengths = !spacing.empty() ? spacing : elementSize;
-    if (!lengths.empty() && static_cast<int64_t>(lengths.size()) != *ndims)
-        fail("{}: {} has {} values for NDims {}", what,
-             !spacing.empty() ? "ElementSpacing" : "ElementSize", lengths.size(), *ndims);
-    for (size_t a = 0; a < lengths.size(); ++a) info.spacing[a] = sanitizeSpacing(lengths[a]);
+    setGeometry(info, sizes, *ndims, "NDims", !spacing.empty() ? spacing : elementSize,
+                !spacing.empty() ? "ElementSpacing" : "ElementSize", what);
     spec.endian = msb ? Endian::Big : Endian::Little;
     spec.compressed = compressed;
     if (header.headerSize == -1 && compressed)

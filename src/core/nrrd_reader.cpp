@@ -182,15 +182,9 @@ NrrdHeader parseHeader(std::string_view text, bool textIsWholeFile, const std::s
     DataSpec& spec = header.spec;
     VolumeInfo& info = spec.info;
     info.sourceType = *type;
-    info.dims = {sizes[0], sizes[1], *dimension == 3 ? sizes[2] : 1};
-    validateDims(info.dims, voxelTypeBytes(info.sourceType), what);
-
     // Space directions carry the spacing as vector lengths; plain spacings otherwise.
-    const std::vector<double>& lengths = !norms.empty() ? norms : spacings;
-    if (!lengths.empty() && static_cast<int64_t>(lengths.size()) != *dimension)
-        fail("{}: {} has {} values for dimension {}", what,
-             norms.empty() ? "spacings" : "space directions", lengths.size(), *dimension);
-    for (size_t a = 0; a < lengths.size(); ++a) info.spacing[a] = sanitizeSpacing(lengths[a]);
+    setGeometry(info, sizes, *dimension, "dimension", !norms.empty() ? norms : spacings,
+                norms.empty() ? "spacings" : "space directions", what);
 
     if (*encoding == "raw") {
         spec.compressed = false;

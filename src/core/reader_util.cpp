@@ -544,4 +544,14 @@ double sanitizeSpacing(double value) {
     return std::fabs(value);
 }
 
+void setGeometry(VolumeInfo& info, const std::vector<int64_t>& sizes, int64_t axes,
+                 std::string_view axesKey, const std::vector<double>& lengths,
+                 std::string_view lengthsKey, std::string_view what) {
+    info.dims = {sizes[0], sizes[1], axes == 3 ? sizes[2] : 1};
+    validateDims(info.dims, voxelTypeBytes(info.sourceType), what);
+    if (!lengths.empty() && static_cast<int64_t>(lengths.size()) != axes)
+        fail("{}: {} has {} values for {} {}", what, lengthsKey, lengths.size(), axesKey, axes);
+    for (size_t a = 0; a < lengths.size(); ++a) info.spacing[a] = sanitizeSpacing(lengths[a]);
+}
+
 } // namespace fovea

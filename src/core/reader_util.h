@@ -174,5 +174,11 @@ std::string baseName(const std::string& path);
 std::string resolveBeside(const std::string& headerPath, const std::string& name);
 // A spacing as found in a file: absolute value; 0, NaN or Inf become 1 mm.
 double sanitizeSpacing(double value);
+// Dims (a 2D image is one slice) and spacing from a header's per-axis lists of `axes` entries,
+// checked: absurd dims and a spacing list of the wrong length are refused. The keys name the
+// header's own fields in errors, e.g. "ElementSpacing has 2 values for NDims 3".
+void setGeometry(VolumeInfo& info, const std::vector<int64_t>& sizes, int64_t axes,
+                 std::string_view axesKey, const std::vector<double>& lengths,
+                 std::string_view lengthsKey, std::string_view what);
 
 } // namespace fovea
