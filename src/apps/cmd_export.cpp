@@ -1,5 +1,4 @@
 #include "commands.h"
-#include "error.h"
 #include "reconstruct.h"
 #include "store.h"
 #include "volume_writer.h"
@@ -10,22 +9,12 @@ namespace fovea::apps {
 
 namespace {
 
-bool endsWith(const std::string& s, const std::string& suffix) {
-    return s.size() >= suffix.size() &&
-           s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
 int runExport(const std::string& storePath, const std::string& out, int layer) {
-    const bool nifti = endsWith(out, ".nii") || endsWith(out, ".nii.gz");
-    if (!nifti && !endsWith(out, ".json"))
-        fail("{}: export writes NIfTI (.nii, .nii.gz) or raw + JSON (.json)", out);
+    checkVolumeName(out); // before the reconstruction, which can be large
     const Store store = Store::open(storePath);
     const int chosen = layer < 0 ? store.layout().maxLayer() : layer;
     const Volume volume = reconstructLayer(store, chosen);
-    if (nifti)
-        writeNifti(out, volume);
-    else
-        writeRawJson(out, volume);
+    writeVolume(out, volume);
     fmt::print("{}: layer {} of {}, {}x{}x{} {}\n", out, chosen, storePath, volume.info.dims[0],
                volume.info.dims[1], volume.info.dims[2], voxelTypeName(volume.info.storedType));
     return 0;

@@ -1,5 +1,4 @@
 #include "commands.h"
-#include "error.h"
 #include "phantoms.h"
 #include "volume_writer.h"
 
@@ -11,11 +10,7 @@ namespace {
 
 int runPhantom(const std::string& spec, const std::string& out) {
     auto source = makePhantom(parsePhantomSpec(spec));
-    const bool json = out.size() > 5 && out.compare(out.size() - 5, 5, ".json") == 0;
-    if (json)
-        writeRawJson(out, *source);
-    else
-        writeNifti(out, *source);
+    writeVolume(out, *source);
     const Dims& d = source->info().dims;
     fmt::print("{}: {} {}x{}x{} {}\n", out, spec, d[0], d[1], d[2],
                voxelTypeName(source->info().storedType));

@@ -290,4 +290,31 @@ void writeRawJson(const std::string& jsonPath, const Volume& volume) {
     writeRawJson(jsonPath, view);
 }
 
+namespace {
+
+bool isNiftiName(const std::string& path) {
+    const std::string lower = toLower(path);
+    return endsWith(lower, ".nii") || endsWith(lower, ".nii.gz");
+}
+
+} // namespace
+
+void checkVolumeName(const std::string& path) {
+    if (!isNiftiName(path) && !endsWith(toLower(path), ".json"))
+        fail("{}: volumes are written as NIfTI (.nii, .nii.gz) or raw + JSON (.json)", path);
+}
+
+void writeVolume(const std::string& path, VolumeSource& source) {
+    checkVolumeName(path);
+    if (isNiftiName(path))
+        writeNifti(path, source);
+    else
+        writeRawJson(path, source);
+}
+
+void writeVolume(const std::string& path, const Volume& volume) {
+    VolumeView view(volume);
+    writeVolume(path, view);
+}
+
 } // namespace fovea

@@ -22,4 +22,11 @@ void writeRawJson(const std::string& jsonPath, const Volume& volume);
 // voxels) whatever the volume's size; e.g. a 1024^3 u16 phantom to a 2 GiB raw file.
 void writeRawJson(const std::string& jsonPath, VolumeSource& source);
 
+// Either of the above, chosen by the name as openVolume() reads it back: .nii / .nii.gz -> NIfTI,
+// .json -> raw + JSON. Throws Error for any other name before writing anything.
+void writeVolume(const std::string& path, const Volume& volume);
+void writeVolume(const std::string& path, VolumeSource& source);
+// The name check alone, for callers that have work to do before they write.
+void checkVolumeName(const std::string& path);
+
 } // namespace fovea
