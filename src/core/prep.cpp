@@ -228,8 +228,6 @@ private:
                                             static_cast<uint8_t>(NodeFlag::AllZero) |
                                                 static_cast<uint8_t>(NodeFlag::Outside),
                                             0, 0);
-                            ++report_.allZeroNodes;
-                            report_.bytesPerLevel[static_cast<size_t>(level + 1)] += code.size();
                             continue;
                         }
                         const size_t count = static_cast<size_t>(layout_.coefficientsIn(global));
@@ -238,12 +236,11 @@ private:
                         code_.clear();
                         const int32_t step =
                             level == kAverageLevel ? 1 : steps_[static_cast<size_t>(level)];
-                        bool quantized = false;
-                        if (step > 1) {
+                        if (step > 1)
                             for (T& v : coefficients) v = static_cast<T>(quantizeDetail(v, step));
-                            quantized = !std::all_of(coefficients.begin(), coefficients.end(),
-                                                     [](T v) { return v == 0; });
-                        }
+                        const bool zero = std::all_of(coefficients.begin(), coefficients.end(),
+                                                      [](T v) { return v == 0; });
+                        const bool quantized = step > 1 && !zero;
                         if (quantized) { // the step travels with the node
                             code_.push_back(static_cast<uint8_t>(step & 0xff));
                             code_.push_back(static_cast<uint8_t>(step >> 8));
@@ -251,11 +248,7 @@ private:
                         encodeNode(options_.codec, NodeShape{k, layout_.blocksIn(global), level},
                                    std::span<const T>(coefficients), code_);
                         uint8_t flags = quantized ? static_cast<uint8_t>(NodeFlag::Quantized) : 0;
-                        if (std::all_of(coefficients.begin(), coefficients.end(),
-                                        [](T v) { return v == 0; })) {
-                            flags |= static_cast<uint8_t>(NodeFlag::AllZero);
-                            ++report_.allZeroNodes;
-                        }
+                        if (zero) flags |= static_cast<uint8_t>(NodeFlag::AllZero);
                         auto [lo, hi] = ranges_.range(x, y, z, span);
                         if (!layout_.touchesVolume(global)) {
                             flags |= static_cast<uint8_t>(NodeFlag::Outside);
@@ -263,7 +256,6 @@ private:
                         }
                         writer_.addNode(layout_.indexOf(global), options_.codec, code_, flags, lo,
                                         hi);
-                        report_.bytesPerLevel[static_cast<size_t>(level + 1)] += code_.size();
                     }
         }
     }
@@ -359,7 +351,6 @@ PrepReport prepareStore(VolumeSource& source, const std::string& outPath,
         prepareRoots<int32_t>(source, report.layout, options, writer, report);
     else
         prepareRoots<int64_t>(source, report.layout, options, writer, report);
-    report.dataBytes = writer.dataBytes();
     report.storeBytes = writer.fileBytes();
     report.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

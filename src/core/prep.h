@@ -36,9 +36,6 @@ struct PrepReport {
     Layout layout;
     int coefficientBits = 32;
     uint64_t storeBytes = 0;
-    uint64_t dataBytes = 0;
-    std::array<uint64_t, kMaxLayers + 1> bytesPerLevel{}; // [0] average blocks, [j + 1] level j
-    int64_t allZeroNodes = 0;
     int32_t measuredError = 0; // lossy mode: the largest error any voxel has
     int64_t rootsRefined = 0;  // lossy mode: roots whose first steps had to be halved
     int64_t originalVoxels = 0;

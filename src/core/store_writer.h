@@ -24,7 +24,6 @@ public:
                  int32_t valueMin, int32_t valueMax);
     // Writes the index and header, checks every node was added, and renames into place.
     void finish(int32_t valueMin, int32_t valueMax, int32_t measuredError);
-    uint64_t dataBytes() const { return dataSize_; }
     uint64_t fileBytes() const { return header_.fileSize; } // after finish()
 
 private:
