@@ -26,6 +26,7 @@ xxhash_dep = dependency('libxxhash', fallback : ['xxhash', 'xxhash_dep'])
 fmt_dep = dependency('fmt', fallback : ['fmt', 'fmt_dep'])
 json_dep = dependency('nlohmann_json', fallback : ['nlohmann_json', 'nlohmann_json_dep'])
 cli11_dep = dependency('CLI11', fallback : ['cli11', 'CLI11_dep'])
+png_dep = dependency('libpng', fallback : ['libpng', 'libpng_dep'])
 threads_dep = dependency('threads')
 
 subdir('src/core')
@@ -44,5 +45,6 @@ summary({
   'fmt' : fmt_dep.version(),
   'nlohmann_json' : json_dep.version(),
   'CLI11' : cli11_dep.version(),
+  'libpng' : png_dep.version(),
   'gtest' : gtest_dep.version(),
 }, section : 'Dependencies')

@@ -17,6 +17,12 @@ test_suites = {
   'store' : 'test_store.cpp',
   'foveation' : 'test_foveation.cpp',
   'schedule' : 'test_schedule.cpp',
+  'image' : 'test_image.cpp',
+  'metrics' : 'test_metrics.cpp',
+  'transfer_function' : 'test_transfer_function.cpp',
+  'raycast' : 'test_raycast.cpp',
+  'render' : 'test_render.cpp',
+  'shading' : 'test_shading.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites
@@ -34,4 +40,13 @@ if benchmark_dep.found()
   bench_codec = executable('bench_codec', 'bench_codec.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep])
   benchmark('codec', bench_codec, env : test_env, timeout : 600)
+endif
+
+# Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this
+# benchmark alone, never by the product.
+volpack_dep = cxx.find_library('volpack', required : false, has_headers : ['volpack.h'])
+if benchmark_dep.found() and volpack_dep.found()
+  bench_render = executable('bench_render', 'bench_render.cpp', 'test_util.cpp',
+    dependencies : [core_dep, benchmark_dep, volpack_dep])
+  benchmark('render', bench_render, env : test_env, timeout : 1800)
 endif

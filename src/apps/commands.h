@@ -18,5 +18,7 @@ Command addPlanCommand(CLI::App& fovea);
 Command addExportCommand(CLI::App& fovea);
 Command addValidateCommand(CLI::App& fovea);
 Command addPhantomCommand(CLI::App& fovea);
+Command addRenderCommand(CLI::App& fovea);
+Command addBenchCommand(CLI::App& fovea);
 
 } // namespace fovea::apps

@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
         fovea::apps::addPrepCommand(app),     fovea::apps::addInfoCommand(app),
         fovea::apps::addPlanCommand(app),     fovea::apps::addExportCommand(app),
         fovea::apps::addValidateCommand(app), fovea::apps::addPhantomCommand(app),
+        fovea::apps::addRenderCommand(app),   fovea::apps::addBenchCommand(app),
     };
     try {
         app.parse(argc, argv);

@@ -9,5 +9,7 @@ fovea_exe = executable('fovea',
   'cmd_export.cpp',
   'cmd_validate.cpp',
   'cmd_phantom.cpp',
+  'cmd_render.cpp',
+  'cmd_bench.cpp',
   dependencies : [core_dep, cli11_dep],
   install : true)

@@ -26,9 +26,21 @@ core_sources = files(
   'foveation.cpp',
   'schedule.cpp',
   'store_summary.cpp',
+  # rendering
+  'image.cpp',
+  'view.cpp',
+  'transfer_function.cpp',
+  'metrics.cpp',
+  'png_io.cpp',
+  'raycast.cpp',
+  'layered_volume.cpp',
+  'node_cache.cpp',
+  'shear_warp.cpp',
+  'progressive.cpp',
+  'foveated_render.cpp',
 )
 
-core_deps = [zlib_dep, zstd_dep, xxhash_dep, fmt_dep, json_dep, threads_dep]
+core_deps = [zlib_dep, zstd_dep, xxhash_dep, fmt_dep, json_dep, png_dep, threads_dep]
 core_lib = static_library('fovea_core', core_sources,
   dependencies : core_deps)
 core_dep = declare_dependency(link_with : core_lib,

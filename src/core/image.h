@@ -1,0 +1,56 @@
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace fovea {
+
+// Premultiplied RGBA: colour already multiplied by its opacity, so compositing is one
+// multiply-add per channel and partial images compose associatively (front over back).
+struct Rgba {
+    float r = 0, g = 0, b = 0, a = 0;
+    bool operator==(const Rgba&) const = default;
+};
+
+// front over back (Porter-Duff, premultiplied).
+inline Rgba over(const Rgba& front, const Rgba& back) {
+    const float t = 1.0f - front.a;
+    return {front.r + t * back.r, front.g + t * back.g, front.b + t * back.b, front.a + t * back.a};
+}
+
+// An image of premultiplied RGBA floats, row by row from the top left; starts transparent.
+class Image {
+public:
+    Image() = default;
+    Image(int width, int height);
+
+    int width() const { return width_; }
+    int height() const { return height_; }
+    bool empty() const { return pixels_.empty(); }
+    Rgba& at(int x, int y) { return pixels_[static_cast<size_t>(y) * width_ + x]; }
+    const Rgba& at(int x, int y) const { return pixels_[static_cast<size_t>(y) * width_ + x]; }
+    std::span<Rgba> pixels() { return pixels_; }
+    std::span<const Rgba> pixels() const { return pixels_; }
+    // Back to transparent, keeping the allocation (hot paths reuse images).
+    void clear();
+
+private:
+    int width_ = 0, height_ = 0;
+    std::vector<Rgba> pixels_;
+};
+
+// accum = accum over back, pixel by pixel (same size).
+void composeOver(Image& accum, const Image& back);
+// accum = front over accum, pixel by pixel (same size).
+void composeUnder(Image& accum, const Image& front);
+// accum = max(accum, other) per channel: how maximum-intensity images of disjoint ray segments
+// combine.
+void composeMax(Image& accum, const Image& other);
+
+// The image over an opaque background, each channel rounded to 8 bits: width·height·3 bytes.
+std::vector<uint8_t> toRgb8(const Image& image, Rgba background = {0, 0, 0, 1});
+// Largest |a - b| over every channel of every pixel; infinity when the sizes differ.
+double maxChannelDifference(const Image& a, const Image& b);
+
+} // namespace fovea

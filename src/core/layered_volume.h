@@ -1,0 +1,93 @@
+#pragma once
+
+#include "layout.h"
+#include "volume.h"
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace fovea {
+
+// One region of the volume held at one layer: a detail node's footprint at the layer its
+// coefficients make (layer j + 1 for level j), or a root's footprint at layer 0. Values are in
+// voxel units; one value stands for 2^shift full-resolution voxels per axis.
+struct Tile {
+    int layer = 0;
+    int shift = 0;             // L - layer
+    Dims origin{0, 0, 0};      // padded full-resolution coordinates of the region's first voxel
+    int64_t side = 0;          // values per axis
+    std::vector<float> values; // side³, x fastest
+    float min = 0, max = 0;    // over values
+};
+
+// The foveated volume as the renderers see it: every region at the finest layer held there,
+// never expanded to full resolution. A grid of cells (the finest tile's footprint, 2k voxels per
+// axis) points each cell at the finest tile covering it. A full-resolution voxel's value is its
+// tile's value (the inverse transform of absent details, which are zero, repeats it), so the
+// renderers read exactly the foveated volume held at full resolution. Cells with no tile are
+// not held: samples touching them are skipped.
+class LayeredVolume {
+public:
+    LayeredVolume() = default;
+    LayeredVolume(const Layout& layout, const VolumeInfo& info, float valueMin, float valueMax);
+    // Every cell at full resolution, from a volume in memory; transfer functions span its own
+    // value range, or the one given (to compare renders of volumes derived from one store).
+    static LayeredVolume fromVolume(const Volume& volume, const Layout& layout);
+    static LayeredVolume fromVolume(const Volume& volume, const Layout& layout, float valueMin,
+                                    float valueMax);
+
+    const Layout& layout() const { return layout_; }
+    const VolumeInfo& info() const { return info_; }
+    const Dims& dims() const { return layout_.dims(); } // the original extent, rendered
+    float valueMin() const { return valueMin_; }        // the range transfer functions span
+    float valueMax() const { return valueMax_; }
+    int64_t cellSide() const { return cellSide_; }
+    int cellShift() const { return cellShift_; }
+    const Dims& cellGrid() const { return cellGrid_; }
+
+    // Holds `tile` where it is finer than what each cell of its footprint holds now.
+    void place(std::shared_ptr<const Tile> tile);
+    // Drops every tile (a fovea change keeps them: see NodeCache; this is for tests).
+    void clear();
+
+    const Tile* cellTile(size_t cell) const { return cells_[cell].get(); }
+    const Tile* cellTile(int64_t cx, int64_t cy, int64_t cz) const {
+        return cells_[static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx)].get();
+    }
+    // Bumped whenever the cell's tile changes, so a progressive renderer can tell what changed.
+    uint64_t cellGeneration(int64_t cx, int64_t cy, int64_t cz) const {
+        return generations_[static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx)];
+    }
+    // Min and max of the held values of the cell inside the original extent.
+    float cellMin(size_t cell) const { return cellMin_[cell]; }
+    float cellMax(size_t cell) const { return cellMax_[cell]; }
+    size_t cellIndex(int64_t cx, int64_t cy, int64_t cz) const {
+        return static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx);
+    }
+    // The held value of a full-resolution voxel (padded coordinates); NaN where nothing is held.
+    float value(int64_t x, int64_t y, int64_t z) const;
+    // The finest layer held at the voxel, -1 where nothing is held.
+    int layerAt(int64_t x, int64_t y, int64_t z) const;
+
+    // The same held values with every held cell at full resolution (each coarse value repeated):
+    // the foveated volume held at full resolution, for reference renders.
+    LayeredVolume expandedToFullResolution() const;
+    // The held volume expanded to full resolution over the original extent (for tests and the
+    // reference renders); throws Error if some cell of the extent holds nothing.
+    Volume holdAtFullResolution() const;
+
+private:
+    Layout layout_;
+    VolumeInfo info_;
+    float valueMin_ = 0, valueMax_ = 0;
+    int64_t cellSide_ = 1;
+    int cellShift_ = 0;
+    Dims cellGrid_{0, 0, 0};
+    std::vector<std::shared_ptr<const Tile>> cells_;
+    std::vector<uint64_t> generations_;
+    std::vector<float> cellMin_, cellMax_;
+    uint64_t nextGeneration_ = 1;
+};
+
+} // namespace fovea

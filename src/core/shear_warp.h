@@ -1,0 +1,90 @@
+#pragma once
+
+#include "image.h"
+#include "layered_volume.h"
+#include "transfer_function.h"
+#include "view.h"
+
+#include <cstdint>
+#include <vector>
+
+namespace fovea {
+
+struct RenderOptions {
+    // A ray stops once its transmittance falls below this (1/512 cannot move an 8-bit pixel);
+    // 0 composites every sample.
+    double terminationTransmittance = 1.0 / 512;
+    bool skipEmpty = true; // skip cells whose value range classifies to zero opacity
+    int threads = 1;
+};
+
+// What a render did, to check that work follows the data that changed.
+struct RenderStats {
+    int64_t rays = 0;    // intermediate-image rays that met the region rendered
+    int64_t steps = 0;   // compositing steps (a closed-form run counts once)
+    int64_t samples = 0; // full-resolution slice samples those steps stand for
+    void add(const RenderStats& o) {
+        rays += o.rays;
+        steps += o.steps;
+        samples += o.samples;
+    }
+};
+
+// Shear-warp factorization (thesis §3.4.3, Lacroute & Levoy 1994) of one view of one layered
+// volume: slices perpendicular to the principal axis (the one the ray moves along fastest, in
+// voxels) are sheared into an intermediate image with one ray per intermediate pixel; ray
+// (u, v) samples slice k at (u + offU + si·k, v + offV + sj·k), bilinear within the slice, and
+// composites front to back; one 2D warp maps the intermediate image into the view's image.
+// Every region is read at the layer it is held at: inside one coarse voxel the samples are equal
+// and a run of n of them composites in one closed-form step. Samples are assigned to boxes by
+// position, so a ray's samples can be split into disjoint parts (front / inner / back) whose
+// images compose (over) exactly to the one-pass image.
+class ShearWarp {
+public:
+    ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
+              const RenderOptions& options = {});
+
+    int intermediateWidth() const { return width_; }
+    int intermediateHeight() const { return height_; }
+    int principalAxis() const { return axis_[2]; }
+    RenderMode mode() const { return table_.mode(); }
+
+    // Composites, for every ray, its samples inside `outer` and outside `inner` (full-resolution
+    // voxel boxes; inner may be null): those before the ray meets `inner` into `front`, those
+    // after it into `back` (all into `front` for rays that miss it). Images are resized (and
+    // cleared) to the intermediate size if needed and rewritten where the outer box projects;
+    // elsewhere they are left as they are, so a caller keeps one pair of images per box.
+    RenderStats renderShell(const Box& outer, const Box* inner, Image& front, Image& back) const;
+    // The whole volume into one intermediate image.
+    RenderStats renderAll(Image& intermediate) const;
+    // Bilinear 2D warp of an intermediate image into the view's image.
+    void warp(const Image& intermediate, Image& out) const;
+
+private:
+    struct Ray;
+    void renderRows(int v0, int v1, const Box& outer, const Box* inner, Image& front, Image& back,
+                    RenderStats& stats) const;
+
+    const LayeredVolume& volume_;
+    ClassifyTable table_;
+    View view_;
+    RenderOptions options_;
+    int axis_[3] = {0, 1, 2}; // object axes of i, j, k; k is the principal axis
+    int64_t n_[3] = {0, 0, 0};
+    double si_ = 0, sj_ = 0;
+    bool forward_ = true; // front to back is increasing k
+    double offU_ = 0, offV_ = 0;
+    int width_ = 0, height_ = 0;
+    // Warp: intermediate coordinates of the centre of image pixel (px, py).
+    double wu0_ = 0, wux_ = 0, wuy_ = 0, wv0_ = 0, wvx_ = 0, wvy_ = 0;
+    std::vector<uint8_t> skip_; // per cell: nothing held, or transparent with its + neighbours
+    // Per slice k: integer part and fraction of where ray (0, 0) crosses it, along i and j.
+    std::vector<int64_t> floorI_, floorJ_;
+    std::vector<float> fracI_, fracJ_;
+};
+
+// One-shot render of everything the layered volume holds.
+Image renderShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
+                      const RenderOptions& options = {});
+
+} // namespace fovea
