@@ -35,7 +35,8 @@ CommandResult runFovea(const std::string& args) {
 } // namespace
 
 TEST(Cli, everyCommandHasHelp) {
-    for (const char* command : {"", "prep", "info", "plan", "export", "validate", "phantom"}) {
+    for (const char* command : {"", "prep", "info", "plan", "export", "validate", "phantom", "render",
+                                "bench render"}) {
         const CommandResult run = runFovea(std::string(command) + " --help");
         EXPECT_EQ(run.status, 0) << command;
         EXPECT_NE(run.out.find("Usage"), std::string::npos) << command;
@@ -104,4 +105,69 @@ TEST(Cli, badInputsFailWithOneLineAndNonzeroExit) {
         EXPECT_EQ(run.out.rfind("fovea: error: ", 0), 0u) << args << ": " << run.out;
         EXPECT_EQ(std::count(run.out.begin(), run.out.end(), '\n'), 1) << args << ": " << run.out;
     }
+}
+
+TEST(Cli, renderWritesAPngAndMeasuresItAgainstTheTruth) {
+    TempDir dir;
+    const std::string store = dir.file("ml.fvs");
+    ASSERT_EQ(runFovea("prep marschner-lobb:48x40x36:u8 " + store + " --quiet").status, 0);
+    const std::string png = dir.file("fov.png"), truth = dir.file("truth.png");
+    CommandResult run = runFovea("render " + store + " --view 30,20 --image 64x48 --tf mri-grey " +
+                                 "--fovea 20,20,18 --fovea-size 8 --scheme coarse-to-fine --out " +
+                                 png + " --truth " + truth + " --json");
+    ASSERT_EQ(run.status, 0) << run.out;
+    const auto report = nlohmann::json::parse(run.out);
+    EXPECT_EQ(report["image"], nlohmann::json::array({64, 48}));
+    ASSERT_TRUE(report["iterations"].is_array());
+    EXPECT_EQ(report["iterations"].size(), report["of_iterations"].get<size_t>());
+    // Bytes only grow, and the last iteration holds every node of the foveated set.
+    int64_t previous = 0;
+    for (const auto& it : report["iterations"]) {
+        EXPECT_GE(it["bytes"].get<int64_t>(), previous);
+        previous = it["bytes"].get<int64_t>();
+    }
+    EXPECT_GT(report["psnr"].get<double>(), 15.0);
+    EXPECT_GT(report["psnr_fovea"].get<double>(), report["psnr"].get<double>() - 20.0);
+    EXPECT_GT(report["ssim"].get<double>(), 0.5);
+    for (const std::string& file : {png, truth}) {
+        const std::string bytes = fovea::testing::readFile(file);
+        ASSERT_GT(bytes.size(), 8u) << file;
+        EXPECT_EQ(bytes.substr(1, 3), "PNG") << file;
+    }
+    // The same image from a volume file (no store): the ray caster by name.
+    run = runFovea("render marschner-lobb:48x40x36:u8 --method raycast --image 32x32 --out " +
+                   dir.file("rc.png"));
+    EXPECT_EQ(run.status, 0) << run.out;
+}
+
+TEST(Cli, renderRefusesBadRequestsWithOneLine) {
+    TempDir dir;
+    const std::string store = dir.file("ml.fvs");
+    ASSERT_EQ(runFovea("prep marschner-lobb:24x24x24:u8 " + store + " --quiet").status, 0);
+    const std::string out = " --out " + dir.file("x.png");
+    for (const std::string& args :
+         {store + " --view 30" + out, store + " --image 0x10" + out,
+          store + " --tf no-such-preset" + out, store + " --fovea 99,0,0" + out,
+          store + " --fovea 1,1,1 --scheme sideways" + out,
+          "marschner-lobb:24x24x24:u8 --fovea 1,1,1" + out, store + " --mode glow" + out,
+          dir.file("missing.fvs") + out}) {
+        const CommandResult run = runFovea("render " + args);
+        EXPECT_EQ(run.status, 1) << args << ": " << run.out;
+        EXPECT_EQ(run.out.rfind("fovea: error: ", 0), 0u) << args << ": " << run.out;
+    }
+}
+
+TEST(Cli, benchRenderWritesOneRowPerIterationOfEachScheme) {
+    TempDir dir;
+    const std::string store = dir.file("ml.fvs");
+    ASSERT_EQ(runFovea("prep marschner-lobb:48x40x36:u8 " + store + " --quiet").status, 0);
+    const std::string csv = dir.file("acc.csv");
+    const CommandResult run = runFovea("bench render " + store +
+                                       " --fovea 20,20,18 --fovea-size 8 --size 48 --repeats 1 " +
+                                       "--csv " + csv);
+    ASSERT_EQ(run.status, 0) << run.out;
+    const std::string text = fovea::testing::readFile(csv);
+    EXPECT_EQ(text.rfind("scheme,iteration,", 0), 0u);
+    EXPECT_NE(text.find("\nregion-based,1,"), std::string::npos);
+    EXPECT_NE(text.find("\ncoarse-to-fine,1,"), std::string::npos);
 }

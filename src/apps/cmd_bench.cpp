@@ -53,8 +53,8 @@ int runBenchRender(const BenchRenderArgs& args) {
     const Volume full = reconstructLayer(store, layout.maxLayer());
     const Image truth = raycast(full, tf, view, {});
     const Camera cam = makeCamera(view, layout.dims(), store.header().spacing);
-    const PixelRect r = projectBox(cam, shellBoxes(layout, request).back());
-    const PixelWindow window{r.x0, r.y0, r.x1, r.y1};
+    const PixelWindow window = projectBox(cam, shellBoxes(layout, request).back());
+    if (window.empty()) fail("the fovea falls outside the image at this view");
     if (!args.frames.empty()) {
         std::filesystem::create_directories(args.frames);
         writePng(args.frames + "/truth.png", truth);

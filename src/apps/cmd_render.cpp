@@ -147,8 +147,8 @@ int runRender(const RenderArgs& args) {
                            image = frame;
                        });
         const Camera cam = makeCamera(view, layout.dims(), opened->header().spacing);
-        const PixelRect r = projectBox(cam, shellBoxes(layout, request).back());
-        if (!r.empty()) foveaWindow = PixelWindow{r.x0, r.y0, r.x1, r.y1};
+        const PixelWindow w = projectBox(cam, shellBoxes(layout, request).back());
+        if (!w.empty()) foveaWindow = w;
         out["fovea"] = request.centre;
         out["fovea_size"] = request.size;
         out["scheme"] = schemeName(*scheme);

@@ -19,6 +19,12 @@ inline Rgba over(const Rgba& front, const Rgba& back) {
     return {front.r + t * back.r, front.g + t * back.g, front.b + t * back.b, front.a + t * back.a};
 }
 
+// [x0, x1) x [y0, y1) in pixels (users clip it to the image).
+struct PixelWindow {
+    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+    bool empty() const { return x1 <= x0 || y1 <= y0; }
+};
+
 // An image of premultiplied RGBA floats, row by row from the top left; starts transparent.
 class Image {
 public:

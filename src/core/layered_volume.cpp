@@ -9,6 +9,62 @@
 
 namespace fovea {
 
+uint16_t encodeNormal(double x, double y, double z) {
+    const double l1 = std::fabs(x) + std::fabs(y) + std::fabs(z);
+    if (!(l1 > 0)) return 0;
+    double px = x / l1, py = y / l1;
+    if (z < 0) { // the lower half folds over the diagonals
+        const double ox = px;
+        px = (1 - std::fabs(py)) * (ox < 0 ? -1 : 1);
+        py = (1 - std::fabs(ox)) * (py < 0 ? -1 : 1);
+    }
+    const auto q = [](double p) {
+        return static_cast<uint16_t>(std::clamp(static_cast<int>((p + 1) * 127 + 0.5), 0, 254) + 1);
+    };
+    return static_cast<uint16_t>(q(px) << 8 | q(py));
+}
+
+std::array<double, 3> decodeNormal(uint16_t code) {
+    const int qx = code >> 8, qy = code & 255;
+    if (qx == 0 || qy == 0) return {0, 0, 0};
+    double px = (qx - 1) / 127.0 - 1, py = (qy - 1) / 127.0 - 1;
+    const double z = 1 - std::fabs(px) - std::fabs(py);
+    if (z < 0) {
+        const double ox = px;
+        px = (1 - std::fabs(py)) * (ox < 0 ? -1 : 1);
+        py = (1 - std::fabs(ox)) * (py < 0 ? -1 : 1);
+    }
+    const double len = std::sqrt(px * px + py * py + z * z);
+    return {px / len, py / len, z / len};
+}
+
+void computeTileNormals(Tile& tile, const Dims& extent) {
+    const int64_t n = tile.side;
+    const int s = tile.shift;
+    tile.normals.assign(tile.values.size(), 0);
+    // Values per axis whose voxel starts inside the extent; the rest are never read.
+    int64_t m[3];
+    for (int a = 0; a < 3; ++a)
+        m[a] = std::clamp<int64_t>((extent[a] - tile.origin[a] + (int64_t{1} << s) - 1) >> s, 0, n);
+    const float* v = tile.values.data();
+    const int64_t stride[3] = {1, n, n * n};
+    for (int64_t z = 0; z < m[2]; ++z)
+        for (int64_t y = 0; y < m[1]; ++y)
+            for (int64_t x = 0; x < m[0]; ++x) {
+                const int64_t p[3] = {x, y, z};
+                const int64_t i = (z * n + y) * n + x;
+                double g[3];
+                for (int a = 0; a < 3; ++a) {
+                    const int64_t lo = p[a] > 0 ? 1 : 0, hi = p[a] + 1 < m[a] ? 1 : 0;
+                    g[a] = lo + hi == 0 ? 0.0
+                                        : static_cast<double>(v[i + hi * stride[a]] -
+                                                              v[i - lo * stride[a]]) /
+                                              static_cast<double>(lo + hi);
+                }
+                tile.normals[static_cast<size_t>(i)] = encodeNormal(g[0], g[1], g[2]);
+            }
+}
+
 LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float valueMin,
                              float valueMax)
     : layout_(layout), info_(info), valueMin_(valueMin), valueMax_(valueMax) {
@@ -24,6 +80,10 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     generations_.assign(cells, 0);
     cellMin_.assign(cells, 0);
     cellMax_.assign(cells, 0);
+    for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
+    const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
+    brickMin_.assign(bricks, std::numeric_limits<float>::infinity());
+    brickMax_.assign(bricks, -std::numeric_limits<float>::infinity());
 }
 
 LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layout) {
@@ -61,6 +121,7 @@ LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layo
                                 tile->values[static_cast<size_t>((z * side + y) * side + x)] =
                                     static_cast<float>(volume.at(gx, gy, gz));
                         }
+                computeTileNormals(*tile, dims);
                 out.place(std::move(tile));
             }
     return out;
@@ -75,11 +136,17 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
         first[a] = tile->origin[a] >> cellShift_;
         last[a] = std::min(cellGrid_[a], (tile->origin[a] + reach + cellSide_ - 1) >> cellShift_);
     }
+    Dims changedFirst = last, changedLast = first;
     for (int64_t cz = first[2]; cz < last[2]; ++cz)
         for (int64_t cy = first[1]; cy < last[1]; ++cy)
             for (int64_t cx = first[0]; cx < last[0]; ++cx) {
                 const size_t c = static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx);
                 if (cells_[c] && cells_[c]->layer >= tile->layer) continue;
+                const int64_t at[3] = {cx, cy, cz};
+                for (int a = 0; a < 3; ++a) {
+                    changedFirst[a] = std::min(changedFirst[a], at[a]);
+                    changedLast[a] = std::max(changedLast[a], at[a] + 1);
+                }
                 cells_[c] = tile;
                 generations_[c] = nextGeneration_++;
                 // The held range of the cell inside the original extent: what skipping reads.
@@ -105,11 +172,91 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
                 cellMin_[c] = lo;
                 cellMax_[c] = hi;
             }
+    if (changedFirst[0] < changedLast[0]) updateBricks(changedFirst, changedLast);
+}
+
+void LayeredVolume::gatherRow(int64_t y, int64_t z, int64_t x0, int64_t x1, float* out) const {
+    const int64_t cy = y >> cellShift_, cz = z >> cellShift_;
+    for (int64_t x = x0; x < x1;) {
+        const int64_t cx = x >> cellShift_;
+        const int64_t end = std::min(x1, (cx + 1) << cellShift_);
+        const Tile* t = cellTile(cx, cy, cz);
+        if (!t) {
+            for (; x < end; ++x) out[x - x0] = std::numeric_limits<float>::quiet_NaN();
+            continue;
+        }
+        const int s = t->shift;
+        const int64_t n = t->side;
+        const float* row = t->values.data() +
+                           (((z - t->origin[2]) >> s) * n + ((y - t->origin[1]) >> s)) * n;
+        for (; x < end; ++x) out[x - x0] = row[(x - t->origin[0]) >> s];
+    }
+}
+
+void LayeredVolume::updateBricks(const Dims& first, const Dims& last) {
+    constexpr int64_t side = int64_t{1} << kBrickShift;
+    const Dims& dims = layout_.dims();
+    // The bricks over the cells, and the ones just before them, whose + border the cells hold.
+    Dims b0{}, b1{};
+    for (int a = 0; a < 3; ++a) {
+        b0[a] = std::max<int64_t>(0, (first[a] << (cellShift_ - kBrickShift)) - 1);
+        b1[a] = std::min({brickGrid_[a], last[a] << (cellShift_ - kBrickShift),
+                          (dims[a] + side - 1) >> kBrickShift});
+        if (b0[a] >= b1[a]) return;
+    }
+    const int64_t x0 = b0[0] * side, x1 = std::min(b1[0] * side + 1, dims[0]);
+    const int64_t y0 = b0[1] * side, y1 = std::min(b1[1] * side + 1, dims[1]);
+    const int64_t nbx = b1[0] - b0[0], nby = b1[1] - b0[1];
+    std::vector<float> row(static_cast<size_t>(x1 - x0));
+    std::vector<float> lo(static_cast<size_t>(nbx * nby)), hi(lo.size());
+    std::vector<float> rowLo(static_cast<size_t>(nbx)), rowHi(rowLo.size());
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    for (int64_t bz = b0[2]; bz < b1[2]; ++bz) {
+        std::fill(lo.begin(), lo.end(), inf);
+        std::fill(hi.begin(), hi.end(), -inf);
+        const int64_t zEnd = std::min(bz * side + side + 1, dims[2]);
+        for (int64_t z = bz * side; z < zEnd; ++z)
+            for (int64_t y = y0; y < y1; ++y) {
+                gatherRow(y, z, x0, x1, row.data());
+                for (int64_t bx = 0; bx < nbx; ++bx) {
+                    float l = inf, h = -inf;
+                    const int64_t e = std::min(bx * side + side + 1, x1 - x0);
+                    // Comparisons are false for NaN, so voxels not held drop out.
+                    for (int64_t x = bx * side; x < e; ++x) {
+                        const float v = row[static_cast<size_t>(x)];
+                        l = v < l ? v : l;
+                        h = v > h ? v : h;
+                    }
+                    rowLo[static_cast<size_t>(bx)] = l;
+                    rowHi[static_cast<size_t>(bx)] = h;
+                }
+                // Row y is read by its own brick and, as the + border, by the one before.
+                const int64_t by = (y >> kBrickShift) - b0[1];
+                for (const int64_t b : {by, (y & (side - 1)) == 0 ? by - 1 : int64_t{-1}}) {
+                    if (b < 0 || b >= nby) continue;
+                    float* l = lo.data() + b * nbx;
+                    float* h = hi.data() + b * nbx;
+                    for (int64_t bx = 0; bx < nbx; ++bx) {
+                        l[bx] = std::min(l[bx], rowLo[static_cast<size_t>(bx)]);
+                        h[bx] = std::max(h[bx], rowHi[static_cast<size_t>(bx)]);
+                    }
+                }
+            }
+        for (int64_t by = 0; by < nby; ++by)
+            for (int64_t bx = 0; bx < nbx; ++bx) {
+                const size_t b = static_cast<size_t>(
+                    (bz * brickGrid_[1] + b0[1] + by) * brickGrid_[0] + b0[0] + bx);
+                brickMin_[b] = lo[static_cast<size_t>(by * nbx + bx)];
+                brickMax_[b] = hi[static_cast<size_t>(by * nbx + bx)];
+            }
+    }
 }
 
 void LayeredVolume::clear() {
     std::fill(cells_.begin(), cells_.end(), nullptr);
     for (auto& g : generations_) g = nextGeneration_++;
+    std::fill(brickMin_.begin(), brickMin_.end(), std::numeric_limits<float>::infinity());
+    std::fill(brickMax_.begin(), brickMax_.end(), -std::numeric_limits<float>::infinity());
 }
 
 float LayeredVolume::value(int64_t x, int64_t y, int64_t z) const {
@@ -144,6 +291,7 @@ LayeredVolume LayeredVolume::expandedToFullResolution() const {
                         for (int64_t x = 0; x < side; ++x)
                             tile->values[static_cast<size_t>((z * side + y) * side + x)] =
                                 value(cx * side + x, cy * side + y, cz * side + z);
+                computeTileNormals(*tile, layout_.dims());
                 out.place(std::move(tile));
             }
     return out;

@@ -3,6 +3,7 @@
 #include "layout.h"
 #include "volume.h"
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -19,7 +20,19 @@ struct Tile {
     int64_t side = 0;          // values per axis
     std::vector<float> values; // side³, x fastest
     float min = 0, max = 0;    // over values
+    // Per value, the direction of its gradient (computeTileNormals); empty: not computed.
+    std::vector<uint16_t> normals;
 };
+
+// Normals are stored octahedral-encoded in 8 + 8 bits; 0 marks a zero gradient (unshaded).
+uint16_t encodeNormal(double x, double y, double z);
+// The unit vector a code stands for; (0, 0, 0) for code 0.
+std::array<double, 3> decodeNormal(uint16_t code);
+// Central differences of the tile's values at its own resolution, in the tile's voxel units
+// (the renderers scale by the spacing: the direction in mm is what they light), one-sided at the
+// tile's border and at the original extent's (values beyond it are padding, which differs
+// between a store and a volume in memory, and must not tilt the normals of the last voxels).
+void computeTileNormals(Tile& tile, const Dims& extent);
 
 // The foveated volume as the renderers see it: every region at the finest layer held there,
 // never expanded to full resolution. A grid of cells (the finest tile's footprint, 2k voxels per
@@ -45,6 +58,15 @@ public:
     int64_t cellSide() const { return cellSide_; }
     int cellShift() const { return cellShift_; }
     const Dims& cellGrid() const { return cellGrid_; }
+
+    // Bricks of 4³ voxels, finer than cells, for empty-space skipping: per brick the min and max
+    // of the held values a bilinear sample whose floor lies in the brick can read (its voxels and
+    // the + border voxels after them along every axis, inside the original extent); min > max
+    // where it can read nothing held.
+    static constexpr int kBrickShift = 2;
+    const Dims& brickGrid() const { return brickGrid_; }
+    float brickMin(size_t brick) const { return brickMin_[brick]; }
+    float brickMax(size_t brick) const { return brickMax_[brick]; }
 
     // Holds `tile` where it is finer than what each cell of its footprint holds now.
     void place(std::shared_ptr<const Tile> tile);
@@ -78,6 +100,11 @@ public:
     Volume holdAtFullResolution() const;
 
 private:
+    // Recomputes the bricks whose reads fall in the cells [first, last).
+    void updateBricks(const Dims& first, const Dims& last);
+    // Held values of voxels [x0, x1) of row (y, z), NaN where nothing is held.
+    void gatherRow(int64_t y, int64_t z, int64_t x0, int64_t x1, float* out) const;
+
     Layout layout_;
     VolumeInfo info_;
     float valueMin_ = 0, valueMax_ = 0;
@@ -87,6 +114,8 @@ private:
     std::vector<std::shared_ptr<const Tile>> cells_;
     std::vector<uint64_t> generations_;
     std::vector<float> cellMin_, cellMax_;
+    Dims brickGrid_{0, 0, 0};
+    std::vector<float> brickMin_, brickMax_;
     uint64_t nextGeneration_ = 1;
 };
 

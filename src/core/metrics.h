@@ -10,11 +10,6 @@
 
 namespace fovea {
 
-// [x0, x1) x [y0, y1) in pixels, clipped to the image.
-struct PixelWindow {
-    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
-};
-
 // Every measure compares R, G, B of both images composited over opaque black (toRgb8's default
 // background), in float without 8-bit rounding. Each throws Error when the sizes differ or the
 // window is empty after clipping.

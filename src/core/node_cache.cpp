@@ -111,6 +111,7 @@ void NodeCache::make(const NodeKey& key, std::span<const int64_t> coefficients,
     }
     t->min = lo;
     t->max = hi;
+    computeTileNormals(*t, layout_.dims());
     entry.tile = t;
     if (layer < L) entry.layerValues = std::move(values);
     tiles_.emplace(key, std::move(entry));

@@ -77,7 +77,15 @@ private:
     int width_ = 0, height_ = 0;
     // Warp: intermediate coordinates of the centre of image pixel (px, py).
     double wu0_ = 0, wux_ = 0, wuy_ = 0, wv0_ = 0, wvx_ = 0, wvy_ = 0;
-    std::vector<uint8_t> skip_; // per cell: nothing held, or transparent with its + neighbours
+    // Per brick row (brick k, brick j), one bit per i (offset by kMaskPad): set where the brick
+    // holds something visible (see LayeredVolume::brickMin), so a row of rays finds the samples
+    // worth taking in a slice with a few word operations.
+    static constexpr int64_t kMaskPad = 64;
+    std::vector<uint64_t> visible_;
+    int64_t maskWords_ = 0, brickRowsJ_ = 0;
+    // Gradient shading: per normal code, the factor on the colour and the specular term.
+    bool shade_ = false;
+    std::vector<float> diffuse_, specular_;
     // Per slice k: integer part and fraction of where ray (0, 0) crosses it, along i and j.
     std::vector<int64_t> floorI_, floorJ_;
     std::vector<float> fracI_, fracJ_;

@@ -63,7 +63,7 @@ std::array<double, 2> projectToImage(const Camera& camera, const Vec3& voxel) {
     return {x, y};
 }
 
-PixelRect projectBox(const Camera& camera, const Box& box) {
+PixelWindow projectBox(const Camera& camera, const Box& box) {
     double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
     for (int c = 0; c < 8; ++c) {
         Vec3 p;
@@ -76,7 +76,7 @@ PixelRect projectBox(const Camera& camera, const Box& box) {
         x1 = std::max(x1, x);
         y1 = std::max(y1, y);
     }
-    PixelRect r;
+    PixelWindow r;
     r.x0 = static_cast<int>(std::clamp(std::floor(x0), 0.0, double(camera.width)));
     r.y0 = static_cast<int>(std::clamp(std::floor(y0), 0.0, double(camera.height)));
     r.x1 = static_cast<int>(std::clamp(std::ceil(x1), 0.0, double(camera.width)));

@@ -1,5 +1,6 @@
 #pragma once
 
+#include "image.h"
 #include "volume.h"
 
 #include <array>
@@ -45,11 +46,7 @@ Camera makeCamera(const View& view, const Dims& dims, const Spacing& spacing);
 std::array<double, 2> projectToImage(const Camera& camera, const Vec3& voxel);
 
 // The pixels a box of voxels covers in the image: the bounding rectangle of its projected
-// corners, clipped to the image ([x0, x1) x [y0, y1); empty when it falls outside).
-struct PixelRect {
-    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
-    bool empty() const { return x1 <= x0 || y1 <= y0; }
-};
-PixelRect projectBox(const Camera& camera, const Box& box);
+// corners, clipped to the image (empty when it falls outside).
+PixelWindow projectBox(const Camera& camera, const Box& box);
 
 } // namespace fovea
