@@ -28,8 +28,12 @@ json_dep = dependency('nlohmann_json', fallback : ['nlohmann_json', 'nlohmann_js
 cli11_dep = dependency('CLI11', fallback : ['cli11', 'CLI11_dep'])
 png_dep = dependency('libpng', fallback : ['libpng', 'libpng_dep'])
 threads_dep = dependency('threads')
+# Header-only use: flatc's generated code and the builder/verifier templates.
+flatbuffers_dep = dependency('flatbuffers', include_type : 'system')
 
 subdir('src/core')
+subdir('schemas')
+subdir('src/transport')
 subdir('src/apps')
 subdir('tests')
 
@@ -46,5 +50,6 @@ summary({
   'nlohmann_json' : json_dep.version(),
   'CLI11' : cli11_dep.version(),
   'libpng' : png_dep.version(),
+  'flatbuffers' : flatbuffers_dep.version(),
   'gtest' : gtest_dep.version(),
 }, section : 'Dependencies')

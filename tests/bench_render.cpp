@@ -15,9 +15,12 @@
 //   shaded       voxel {normal u16 (VP_NORM_SIZE), density u8, gradient magnitude u8}, opacity
 //                over density, RGB lookup shader indexed by the normal, one material of the
 //                preset's colour, one headlight (vpShadeTable every frame: the light follows
-//                the camera);
+//                the camera), lit as our shading lights (kShadeAmbient and on: ambient 0.2 and
+//                diffuse 0.7 of the colour, specular 0.3 white, shininess 20, both sides);
+//                against it our shear-warp with the preset as it is (mri-skin shades);
 //   unshaded     our model exactly: voxel {density as a u16 colour index, density u8}, the shade
 //                table is the preset's colour per density, no lighting; emission-absorption;
+//                ours get the preset with shading off;
 //   translucent  unshaded with every alpha scaled by 0.1 (ours get the same scaled preset).
 // VP_MIN_VOXEL_OPACITY 0 (only fully transparent voxels are dropped, as our skipEmpty does) and
 // VP_MAX_RAY_OPACITY 1 - 1/512 (our default early termination). VolPack is single-threaded.
@@ -207,8 +210,19 @@ TransferFunction scaledAlpha(TransferFunction tf, float scale) {
     return tf;
 }
 
+TransferFunction withShading(TransferFunction tf, bool shading) {
+    tf.shading = shading;
+    return tf;
+}
+
+// The preset without its lighting: our model of VolPack's unshaded case.
 const TransferFunction& presetTf() {
-    static const TransferFunction tf = transferFunctionPreset(kPreset);
+    static const TransferFunction tf = withShading(transferFunctionPreset(kPreset), false);
+    return tf;
+}
+// The preset as it is, lit (mri-skin shades): against VolPack's shaded case.
+const TransferFunction& shadedTf() {
+    static const TransferFunction tf = withShading(transferFunctionPreset(kPreset), true);
     return tf;
 }
 const TransferFunction& translucentTf() {
@@ -411,15 +425,17 @@ VpVolume& vpVolume(const Dataset& d, bool padded, VpMode mode) {
                                       static_cast<int>(v.colour.size() * sizeof(float)), 0, nullptr,
                                       0),
                     "shader") &&
-               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_AMBIENT, VP_BOTH_SIDES, 0.2 * c.r,
-                                  0.2 * c.g, 0.2 * c.b),
+               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_AMBIENT, VP_BOTH_SIDES,
+                                  kShadeAmbient * c.r, kShadeAmbient * c.g, kShadeAmbient * c.b),
                     "material") &&
-               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_DIFFUSE, VP_BOTH_SIDES, 0.7 * c.r,
-                                  0.7 * c.g, 0.7 * c.b),
+               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_DIFFUSE, VP_BOTH_SIDES,
+                                  kShadeDiffuse * c.r, kShadeDiffuse * c.g, kShadeDiffuse * c.b),
                     "material") &&
-               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_SPECULAR, VP_BOTH_SIDES, 0.2, 0.2, 0.2),
+               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_SPECULAR, VP_BOTH_SIDES, kShadeSpecular,
+                                  kShadeSpecular, kShadeSpecular),
                     "material") &&
-               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_SHINYNESS, VP_BOTH_SIDES, 10, 0, 0),
+               v.ok(vpSetMaterial(v.vpc, VP_MATERIAL0, VP_SHINYNESS, VP_BOTH_SIDES, kShadeShininess,
+                                  0, 0),
                     "material") &&
                v.ok(vpSetLight(v.vpc, VP_LIGHT0, VP_COLOR, 1, 1, 1), "light") &&
                v.ok(vpEnable(v.vpc, VP_LIGHT0, 1), "light") &&
@@ -589,10 +605,13 @@ void bmOursBuild(benchmark::State& state, Dataset* d) {
 
 enum class Ours { ShearWarp, Raycast };
 
-void bmOurs(benchmark::State& state, Dataset* d, Ours renderer, int threads, bool translucent,
-            int side) {
+enum class Look { Unshaded, Translucent, Shaded };
+
+void bmOurs(benchmark::State& state, Dataset* d, Ours renderer, int threads, Look look, int side) {
     pinToCores(threads);
-    const TransferFunction& tf = translucent ? translucentTf() : presetTf();
+    const TransferFunction& tf = look == Look::Translucent ? translucentTf()
+                                 : look == Look::Shaded    ? shadedTf()
+                                                           : presetTf();
     const View view{kYaw, kPitch, side, side, 1.0};
     Image image;
     auto frame = [&] {
@@ -622,7 +641,10 @@ void bmOurs(benchmark::State& state, Dataset* d, Ours renderer, int threads, boo
     if (nonzero == 0) return state.SkipWithError("the renderer's image has no opaque pixel");
     const std::string key = d->name + "/" + std::to_string(side) + "/" +
                             (renderer == Ours::ShearWarp ? "shear-warp" : "raycast") +
-                            (translucent ? "-translucent" : "") + "-t" + std::to_string(threads);
+                            (look == Look::Translucent ? "-translucent"
+                             : look == Look::Shaded    ? "-shaded"
+                                                       : "") +
+                            "-t" + std::to_string(threads);
     recordBest(key, best);
     g_images[key] = image;
     writeImage(key, image);
@@ -688,20 +710,29 @@ void registerDataset(Dataset* d, bool volpackPadded) {
             benchmark::RegisterBenchmark(
                 ("ours/" + d->name + "/" + size + "/shear-warp/threads:" + std::to_string(threads))
                     .c_str(),
-                bmOurs, d, Ours::ShearWarp, threads, false, side)
+                bmOurs, d, Ours::ShearWarp, threads, Look::Unshaded, side)
+                ->MinTime(kFrameMinTime)
+                ->Unit(ms)
+                ->UseRealTime()
+                ->MeasureProcessCPUTime();
+        for (const int threads : {1, 2})
+            benchmark::RegisterBenchmark(("ours/" + d->name + "/" + size +
+                                          "/shear-warp/shaded/threads:" + std::to_string(threads))
+                                             .c_str(),
+                                         bmOurs, d, Ours::ShearWarp, threads, Look::Shaded, side)
                 ->MinTime(kFrameMinTime)
                 ->Unit(ms)
                 ->UseRealTime()
                 ->MeasureProcessCPUTime();
         benchmark::RegisterBenchmark(
             ("ours/" + d->name + "/" + size + "/shear-warp/translucent/threads:1").c_str(), bmOurs,
-            d, Ours::ShearWarp, 1, true, side)
+            d, Ours::ShearWarp, 1, Look::Translucent, side)
             ->MinTime(kFrameMinTime)
             ->Unit(ms)
             ->UseRealTime();
         benchmark::RegisterBenchmark(
             ("ours/" + d->name + "/" + size + "/raycast/threads:1").c_str(), bmOurs, d,
-            Ours::Raycast, 1, false, side)
+            Ours::Raycast, 1, Look::Unshaded, side)
             ->MinTime(0.5)
             ->Unit(ms)
             ->UseRealTime();
@@ -756,6 +787,8 @@ void printSummary(const Dataset& d, bool volpackPadded) {
         const double vpTranslucent = best(vpMain + "translucent");
         const double sw1 = best("shear-warp-t1"), sw2 = best("shear-warp-t2");
         const double swTranslucent = best("shear-warp-translucent-t1");
+        const double swShaded1 = best("shear-warp-shaded-t1"),
+                     swShaded2 = best("shear-warp-shaded-t2");
         const double rc = best("raycast-t1");
         std::printf("  %dx%d:\n", side, side);
         for (const bool p : std::vector<bool>{true, false}) {
@@ -775,8 +808,13 @@ void printSummary(const Dataset& d, bool volpackPadded) {
             std::printf(
                 "    shear-warp / volpack = %s  (threads:1 vs VolPack unshaded, unpadded)\n",
                 ratio(sw1, best("volpack-unshaded")).c_str());
-        std::printf("    shear-warp / volpack = %s  (threads:1 vs VolPack shaded)\n",
-                    ratio(sw1, vpShaded).c_str());
+        std::printf("    ours shaded shear-warp threads:1 %s, threads:2 %s\n",
+                    format(swShaded1).c_str(), format(swShaded2).c_str());
+        std::printf("    shear-warp / volpack = %s  (shaded, threads:1 vs VolPack shaded)\n",
+                    ratio(swShaded1, vpShaded).c_str());
+        std::printf(
+            "    shear-warp / volpack = %s  (shaded, threads:2 vs VolPack shaded, one core)\n",
+            ratio(swShaded2, vpShaded).c_str());
         std::printf("    shear-warp / volpack = %s  (threads:2 vs VolPack unshaded, one core)\n",
                     ratio(sw2, vpUnshaded).c_str());
         std::printf("    shear-warp / volpack = %s  (translucent, both unshaded)\n",
@@ -800,6 +838,13 @@ void printSummary(const Dataset& d, bool volpackPadded) {
                             meanDifference8(*other, *truth));
             std::printf("\n");
         }
+        // Lit images differ in their lighting models' details (VolPack's normals are 13-bit
+        // and from the whole volume's gradient); this says how far apart they are.
+        const Image* vpLit = image(vpMain + "shaded");
+        const Image* swLit = image("shear-warp-shaded-t1");
+        if (vpLit && swLit)
+            std::printf("    image shaded: mean |shear-warp - volpack| %.2f / 255\n",
+                        meanDifference8(*swLit, *vpLit));
     }
 }
 

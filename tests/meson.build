@@ -31,6 +31,12 @@ foreach name, source : test_suites
   test(name, exe, env : test_env, timeout : 600, protocol : 'gtest', depends : fovea_exe)
 endforeach
 
+# The wire layer: its suite links transport, which core's suites above must not need.
+test_wire = executable('test_wire', 'test_wire.cpp', 'test_util.cpp',
+  dependencies : [transport_dep, gtest_dep, json_dep])
+test('wire', test_wire, env : test_env, timeout : 600, protocol : 'gtest')
+
+
 subdir('fuzz')
 
 if benchmark_dep.found()
@@ -40,6 +46,9 @@ if benchmark_dep.found()
   bench_codec = executable('bench_codec', 'bench_codec.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep])
   benchmark('codec', bench_codec, env : test_env, timeout : 600)
+  bench_progressive = executable('bench_progressive', 'bench_progressive.cpp', 'test_util.cpp',
+    dependencies : [core_dep, benchmark_dep])
+  benchmark('progressive', bench_progressive, env : test_env, timeout : 600)
 endif
 
 # Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this

@@ -386,3 +386,47 @@ TEST(ShearWarp, thesisTransformAtItsDeepestLevelReconstructsExactly) {
         store, makeSchedule(store.layout(), fovea, Scheme::CoarseToFine), fovea, view, volume);
     EXPECT_LE(maxChannelDifference(last, renderHeld(volume, view)), 1e-5);
 }
+
+TEST(ShearWarp, maximumIntensityAndXrayAgreeWithTheRayCaster) {
+    const Volume v = readAll(*makePhantom(parsePhantomSpec("shepp-logan:48")));
+    const LayeredVolume lv = LayeredVolume::fromVolume(v, Layout(v.info.dims, {}));
+    RaycastOptions ro;
+    ro.terminationTransmittance = 0;
+    for (RenderMode mode : {RenderMode::Mip, RenderMode::Xray}) {
+        TransferFunction tf = testTf();
+        tf.mode = mode;
+        for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {30.0, 20.0}}) {
+            const View view = makeView(yaw, pitch, 48, 48);
+            const double db =
+                psnr(renderShearWarp(lv, tf, view, exact()), raycast(v, tf, view, ro));
+            std::printf("%s, yaw %.0f pitch %.0f: shear-warp vs ray cast %.1f dB\n",
+                        std::string(renderModeName(mode)).c_str(), yaw, pitch, db);
+            EXPECT_GT(db, 20.0) << renderModeName(mode) << " yaw " << yaw;
+        }
+    }
+}
+
+TEST(ShearWarp, phantomRendersMatchTheirPinnedChecksums) {
+    // Pinned from this renderer (gcc 12, -O2 and -O0 agree); a change in sampling, compositing
+    // or classification shows here first. Re-pin only for a change meant to alter images.
+    struct Golden {
+        const char* phantom;
+        const char* preset; // empty: the test's translucent function
+        double yaw, pitch;
+        uint64_t checksum;
+    };
+    const Golden goldens[] = {
+        {"marschner-lobb:41", "", 30, 20, 0x32e8ba1b6d7cf651},
+        {"shepp-logan:48", "", -60, 35, 0xdba74236d7d3b3c1},
+        {"shepp-logan:48", "mri-skin", 30, 20, 0x47deb3d9f525a299},
+    };
+    for (const Golden& g : goldens) {
+        const Volume v = readAll(*makePhantom(parsePhantomSpec(g.phantom)));
+        const LayeredVolume lv = LayeredVolume::fromVolume(v, Layout(v.info.dims, {}));
+        const TransferFunction tf = *g.preset ? transferFunctionPreset(g.preset) : testTf();
+        const Image image = renderShearWarp(lv, tf, makeView(g.yaw, g.pitch, 64, 64));
+        std::printf("%s %s: %016llx\n", g.phantom, g.preset,
+                    static_cast<unsigned long long>(imageChecksum(image)));
+        EXPECT_EQ(imageChecksum(image), g.checksum) << g.phantom << " " << g.preset;
+    }
+}

@@ -8,6 +8,7 @@
 #include "reconstruct.h"
 #include "store.h"
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fmt/core.h>
@@ -55,6 +56,12 @@ int runBenchRender(const BenchRenderArgs& args) {
     const Camera cam = makeCamera(view, layout.dims(), store.header().spacing);
     const PixelWindow window = projectBox(cam, shellBoxes(layout, request).back());
     if (window.empty()) fail("the fovea falls outside the image at this view");
+    const auto centre = projectToImage(cam, {static_cast<double>(request.centre[0]),
+                                             static_cast<double>(request.centre[1]),
+                                             static_cast<double>(request.centre[2])});
+    const FovealWeighting weighting{
+        centre[0], centre[1],
+        std::max(1.0, 0.5 * std::max(window.x1 - window.x0, window.y1 - window.y0))};
     if (!args.frames.empty()) {
         std::filesystem::create_directories(args.frames);
         writePng(args.frames + "/truth.png", truth);
@@ -69,7 +76,7 @@ int runBenchRender(const BenchRenderArgs& args) {
     }
     fmt::print(out,
                "scheme,iteration,nodes,blocks,bytes,render_ms,psnr_image,psnr_fovea,ssim_image,"
-               "ssim_fovea,parts_rendered\n");
+               "ssim_fovea,foveal_rmse,parts_rendered\n");
     fmt::print(stderr,
                "{}: fovea ({},{},{}) size {}, {}x{} yaw {} pitch {}, {}; fovea window "
                "[{},{})x[{},{})\n",
@@ -99,11 +106,11 @@ int runBenchRender(const BenchRenderArgs& args) {
         }
         for (size_t i = 0; i < reports.size(); ++i) {
             const IterationReport& rep = reports[i];
-            fmt::print(out, "{},{},{},{},{},{:.3f},{:.3f},{:.3f},{:.5f},{:.5f},{}\n",
+            fmt::print(out, "{},{},{},{},{},{:.3f},{:.3f},{:.3f},{:.5f},{:.5f},{:.6f},{}\n",
                        schemeName(scheme), rep.iteration, rep.nodes, rep.blocks, rep.bytes,
                        best[i] * 1e3, psnr(images[i], truth), psnr(images[i], truth, window),
                        ssim(images[i], truth), ssim(images[i], truth, window),
-                       rep.update.partsRendered);
+                       fovealWeightedError(images[i], truth, weighting), rep.update.partsRendered);
             if (!args.frames.empty())
                 writePng(
                     fmt::format("{}/{}-{}.png", args.frames, schemeName(scheme), rep.iteration),

@@ -9,19 +9,30 @@
 
 namespace fovea {
 
-uint16_t encodeNormal(double x, double y, double z) {
-    const double l1 = std::fabs(x) + std::fabs(y) + std::fabs(z);
+namespace {
+
+// In float: every tile's every value goes through here when the tile is made.
+inline uint16_t encodeFloat(float x, float y, float z) {
+    const float l1 = std::fabs(x) + std::fabs(y) + std::fabs(z);
     if (!(l1 > 0)) return 0;
-    double px = x / l1, py = y / l1;
+    const float inv = 1 / l1;
+    float px = x * inv, py = y * inv;
     if (z < 0) { // the lower half folds over the diagonals
-        const double ox = px;
-        px = (1 - std::fabs(py)) * (ox < 0 ? -1 : 1);
-        py = (1 - std::fabs(ox)) * (py < 0 ? -1 : 1);
+        const float ox = px;
+        px = (1 - std::fabs(py)) * (ox < 0 ? -1.0f : 1.0f);
+        py = (1 - std::fabs(ox)) * (py < 0 ? -1.0f : 1.0f);
     }
-    const auto q = [](double p) {
-        return static_cast<uint16_t>(std::clamp(static_cast<int>((p + 1) * 127 + 0.5), 0, 254) + 1);
+    const auto q = [](float p) {
+        return static_cast<uint16_t>(std::clamp(static_cast<int>((p + 1) * 127 + 0.5f), 0, 254) +
+                                     1);
     };
     return static_cast<uint16_t>(q(px) << 8 | q(py));
+}
+
+} // namespace
+
+uint16_t encodeNormal(double x, double y, double z) {
+    return encodeFloat(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
 }
 
 std::array<double, 3> decodeNormal(uint16_t code) {
@@ -48,21 +59,35 @@ void computeTileNormals(Tile& tile, const Dims& extent) {
         m[a] = std::clamp<int64_t>((extent[a] - tile.origin[a] + (int64_t{1} << s) - 1) >> s, 0, n);
     const float* v = tile.values.data();
     const int64_t stride[3] = {1, n, n * n};
+    // The difference along one axis at the border: one-sided at the tile's, and beyond the
+    // extent values count as 0 (whatever the padding holds), so that a cut through the volume
+    // is lit as the face it is.
+    auto border = [&](const int64_t p[3], int64_t i, int a) {
+        const bool hiOut = p[a] + 1 >= m[a] && tile.origin[a] + ((p[a] + 1) << s) >= extent[a];
+        const bool loOut = p[a] == 0 && tile.origin[a] == 0;
+        const int64_t lo = p[a] > 0 || loOut ? 1 : 0;
+        const int64_t hi = p[a] + 1 < m[a] || hiOut ? 1 : 0;
+        const float up = hiOut ? 0.0f : v[i + hi * stride[a]];
+        const float down = loOut ? 0.0f : v[i - lo * stride[a]];
+        return lo + hi == 0 ? 0.0f : (up - down) / static_cast<float>(lo + hi);
+    };
     for (int64_t z = 0; z < m[2]; ++z)
-        for (int64_t y = 0; y < m[1]; ++y)
+        for (int64_t y = 0; y < m[1]; ++y) {
+            const bool inner = z > 0 && z + 1 < m[2] && y > 0 && y + 1 < m[1];
             for (int64_t x = 0; x < m[0]; ++x) {
-                const int64_t p[3] = {x, y, z};
                 const int64_t i = (z * n + y) * n + x;
-                double g[3];
-                for (int a = 0; a < 3; ++a) {
-                    const int64_t lo = p[a] > 0 ? 1 : 0, hi = p[a] + 1 < m[a] ? 1 : 0;
-                    g[a] = lo + hi == 0 ? 0.0
-                                        : static_cast<double>(v[i + hi * stride[a]] -
-                                                              v[i - lo * stride[a]]) /
-                                              static_cast<double>(lo + hi);
+                float g[3];
+                if (inner && x > 0 && x + 1 < m[0]) {
+                    g[0] = (v[i + 1] - v[i - 1]) * 0.5f;
+                    g[1] = (v[i + n] - v[i - n]) * 0.5f;
+                    g[2] = (v[i + n * n] - v[i - n * n]) * 0.5f;
+                } else {
+                    const int64_t p[3] = {x, y, z};
+                    for (int a = 0; a < 3; ++a) g[a] = border(p, i, a);
                 }
-                tile.normals[static_cast<size_t>(i)] = encodeNormal(g[0], g[1], g[2]);
+                tile.normals[static_cast<size_t>(i)] = encodeFloat(g[0], g[1], g[2]);
             }
+        }
 }
 
 LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float valueMin,
@@ -82,8 +107,7 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     cellMax_.assign(cells, 0);
     for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
     const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
-    brickMin_.assign(bricks, std::numeric_limits<float>::infinity());
-    brickMax_.assign(bricks, -std::numeric_limits<float>::infinity());
+    brickBins_.assign(bricks, kEmptyBrick);
 }
 
 LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layout) {
@@ -172,28 +196,24 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
                 cellMin_[c] = lo;
                 cellMax_[c] = hi;
             }
-    if (changedFirst[0] < changedLast[0]) updateBricks(changedFirst, changedLast);
-}
-
-void LayeredVolume::gatherRow(int64_t y, int64_t z, int64_t x0, int64_t x1, float* out) const {
-    const int64_t cy = y >> cellShift_, cz = z >> cellShift_;
-    for (int64_t x = x0; x < x1;) {
-        const int64_t cx = x >> cellShift_;
-        const int64_t end = std::min(x1, (cx + 1) << cellShift_);
-        const Tile* t = cellTile(cx, cy, cz);
-        if (!t) {
-            for (; x < end; ++x) out[x - x0] = std::numeric_limits<float>::quiet_NaN();
-            continue;
-        }
-        const int s = t->shift;
-        const int64_t n = t->side;
-        const float* row = t->values.data() +
-                           (((z - t->origin[2]) >> s) * n + ((y - t->origin[1]) >> s)) * n;
-        for (; x < end; ++x) out[x - x0] = row[(x - t->origin[0]) >> s];
+    if (changedFirst[0] >= changedLast[0]) return;
+    const bool none = dirtyFirst_[0] >= dirtyLast_[0];
+    for (int a = 0; a < 3; ++a) {
+        dirtyFirst_[a] = none ? changedFirst[a] : std::min(dirtyFirst_[a], changedFirst[a]);
+        dirtyLast_[a] = none ? changedLast[a] : std::max(dirtyLast_[a], changedLast[a]);
     }
 }
 
-void LayeredVolume::updateBricks(const Dims& first, const Dims& last) {
+const std::vector<uint32_t>& LayeredVolume::brickBins() const {
+    const std::lock_guard lock(bricksLock_.mutex);
+    if (dirtyFirst_[0] < dirtyLast_[0]) {
+        updateBricks(dirtyFirst_, dirtyLast_);
+        dirtyFirst_ = dirtyLast_ = {0, 0, 0};
+    }
+    return brickBins_;
+}
+
+void LayeredVolume::updateBricks(const Dims& first, const Dims& last) const {
     constexpr int64_t side = int64_t{1} << kBrickShift;
     const Dims& dims = layout_.dims();
     // The bricks over the cells, and the ones just before them, whose + border the cells hold.
@@ -204,59 +224,56 @@ void LayeredVolume::updateBricks(const Dims& first, const Dims& last) {
                           (dims[a] + side - 1) >> kBrickShift});
         if (b0[a] >= b1[a]) return;
     }
-    const int64_t x0 = b0[0] * side, x1 = std::min(b1[0] * side + 1, dims[0]);
-    const int64_t y0 = b0[1] * side, y1 = std::min(b1[1] * side + 1, dims[1]);
-    const int64_t nbx = b1[0] - b0[0], nby = b1[1] - b0[1];
-    std::vector<float> row(static_cast<size_t>(x1 - x0));
-    std::vector<float> lo(static_cast<size_t>(nbx * nby)), hi(lo.size());
-    std::vector<float> rowLo(static_cast<size_t>(nbx)), rowHi(rowLo.size());
     constexpr float inf = std::numeric_limits<float>::infinity();
-    for (int64_t bz = b0[2]; bz < b1[2]; ++bz) {
-        std::fill(lo.begin(), lo.end(), inf);
-        std::fill(hi.begin(), hi.end(), -inf);
-        const int64_t zEnd = std::min(bz * side + side + 1, dims[2]);
-        for (int64_t z = bz * side; z < zEnd; ++z)
-            for (int64_t y = y0; y < y1; ++y) {
-                gatherRow(y, z, x0, x1, row.data());
-                for (int64_t bx = 0; bx < nbx; ++bx) {
-                    float l = inf, h = -inf;
-                    const int64_t e = std::min(bx * side + side + 1, x1 - x0);
-                    // Comparisons are false for NaN, so voxels not held drop out.
-                    for (int64_t x = bx * side; x < e; ++x) {
-                        const float v = row[static_cast<size_t>(x)];
-                        l = v < l ? v : l;
-                        h = v > h ? v : h;
-                    }
-                    rowLo[static_cast<size_t>(bx)] = l;
-                    rowHi[static_cast<size_t>(bx)] = h;
-                }
-                // Row y is read by its own brick and, as the + border, by the one before.
-                const int64_t by = (y >> kBrickShift) - b0[1];
-                for (const int64_t b : {by, (y & (side - 1)) == 0 ? by - 1 : int64_t{-1}}) {
-                    if (b < 0 || b >= nby) continue;
-                    float* l = lo.data() + b * nbx;
-                    float* h = hi.data() + b * nbx;
-                    for (int64_t bx = 0; bx < nbx; ++bx) {
-                        l[bx] = std::min(l[bx], rowLo[static_cast<size_t>(bx)]);
-                        h[bx] = std::max(h[bx], rowHi[static_cast<size_t>(bx)]);
-                    }
-                }
+    const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
+    for (int64_t bz = b0[2]; bz < b1[2]; ++bz)
+        for (int64_t by = b0[1]; by < b1[1]; ++by)
+            for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
+                // The voxels a sample in this brick reads: the brick and one more on + sides.
+                const int64_t lo[3] = {bx * side, by * side, bz * side};
+                int64_t hi[3]; // inclusive
+                const int64_t bc[3] = {bx, by, bz};
+                for (int a = 0; a < 3; ++a) hi[a] = std::min((bc[a] + 1) * side, dims[a] - 1);
+                float l = inf, h = -inf;
+                // Each tile is read at its own resolution: a coarse tile gives a brick one or
+                // two values, not 125.
+                for (int64_t cz = lo[2] >> cellShift_; cz <= hi[2] >> cellShift_; ++cz)
+                    for (int64_t cy = lo[1] >> cellShift_; cy <= hi[1] >> cellShift_; ++cy)
+                        for (int64_t cx = lo[0] >> cellShift_; cx <= hi[0] >> cellShift_; ++cx) {
+                            const Tile* t = cellTile(cx, cy, cz);
+                            if (!t) continue; // not held: samples reading it are skipped
+                            const int64_t c[3] = {cx, cy, cz};
+                            int64_t t0[3], t1[3];
+                            for (int a = 0; a < 3; ++a) {
+                                const int64_t c0 = c[a] << cellShift_;
+                                const int64_t c1 = c0 + cellSide_ - 1;
+                                t0[a] = (std::max(lo[a], c0) - t->origin[a]) >> t->shift;
+                                t1[a] = (std::min(hi[a], c1) - t->origin[a]) >> t->shift;
+                            }
+                            const int64_t n = t->side;
+                            for (int64_t z = t0[2]; z <= t1[2]; ++z)
+                                for (int64_t y = t0[1]; y <= t1[1]; ++y) {
+                                    const float* row = t->values.data() + (z * n + y) * n;
+                                    for (int64_t x = t0[0]; x <= t1[0]; ++x) {
+                                        l = row[x] < l ? row[x] : l;
+                                        h = row[x] > h ? row[x] : h;
+                                    }
+                                }
+                        }
+                const size_t idx =
+                    static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
+                brickBins_[idx] =
+                    l <= h ? static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
+                                 static_cast<uint32_t>(ClassifyTable::binOf(h, binning)) << 16
+                           : kEmptyBrick;
             }
-        for (int64_t by = 0; by < nby; ++by)
-            for (int64_t bx = 0; bx < nbx; ++bx) {
-                const size_t b = static_cast<size_t>(
-                    (bz * brickGrid_[1] + b0[1] + by) * brickGrid_[0] + b0[0] + bx);
-                brickMin_[b] = lo[static_cast<size_t>(by * nbx + bx)];
-                brickMax_[b] = hi[static_cast<size_t>(by * nbx + bx)];
-            }
-    }
 }
 
 void LayeredVolume::clear() {
     std::fill(cells_.begin(), cells_.end(), nullptr);
     for (auto& g : generations_) g = nextGeneration_++;
-    std::fill(brickMin_.begin(), brickMin_.end(), std::numeric_limits<float>::infinity());
-    std::fill(brickMax_.begin(), brickMax_.end(), -std::numeric_limits<float>::infinity());
+    std::fill(brickBins_.begin(), brickBins_.end(), kEmptyBrick);
+    dirtyFirst_ = dirtyLast_ = {0, 0, 0};
 }
 
 float LayeredVolume::value(int64_t x, int64_t y, int64_t z) const {

@@ -1,11 +1,13 @@
 #pragma once
 
 #include "layout.h"
+#include "transfer_function.h"
 #include "volume.h"
 
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 namespace fovea {
@@ -30,8 +32,8 @@ uint16_t encodeNormal(double x, double y, double z);
 std::array<double, 3> decodeNormal(uint16_t code);
 // Central differences of the tile's values at its own resolution, in the tile's voxel units
 // (the renderers scale by the spacing: the direction in mm is what they light), one-sided at the
-// tile's border and at the original extent's (values beyond it are padding, which differs
-// between a store and a volume in memory, and must not tilt the normals of the last voxels).
+// tile's border. Beyond the original extent values count as 0, not as the padding (which
+// differs between a store and a volume in memory): a cut through the volume is a lit face.
 void computeTileNormals(Tile& tile, const Dims& extent);
 
 // The foveated volume as the renderers see it: every region at the finest layer held there,
@@ -59,14 +61,18 @@ public:
     int cellShift() const { return cellShift_; }
     const Dims& cellGrid() const { return cellGrid_; }
 
-    // Bricks of 4³ voxels, finer than cells, for empty-space skipping: per brick the min and max
-    // of the held values a bilinear sample whose floor lies in the brick can read (its voxels and
-    // the + border voxels after them along every axis, inside the original extent); min > max
-    // where it can read nothing held.
+    // Bricks of 4³ voxels, finer than cells, for empty-space skipping: per brick the classify
+    // bins (ClassifyTable::binning over valueMin .. valueMax) of the min and max of the held
+    // values a bilinear sample whose floor lies in the brick can read (its voxels and the +
+    // border voxels after them along every axis, inside the original extent), as first | last
+    // << 16; first > last (kEmptyBrick) where it can read nothing held.
     static constexpr int kBrickShift = 2;
+    static constexpr uint32_t kEmptyBrick = ClassifyTable::kBins - 1;
     const Dims& brickGrid() const { return brickGrid_; }
-    float brickMin(size_t brick) const { return brickMin_[brick]; }
-    float brickMax(size_t brick) const { return brickMax_[brick]; }
+    // Brought up to date here, not at place(): a store's load places every layer over the
+    // whole volume in turn, and only the last one's bricks are ever read. Safe to call from
+    // renders in parallel (not while tiles are being placed).
+    const std::vector<uint32_t>& brickBins() const;
 
     // Holds `tile` where it is finer than what each cell of its footprint holds now.
     void place(std::shared_ptr<const Tile> tile);
@@ -101,9 +107,7 @@ public:
 
 private:
     // Recomputes the bricks whose reads fall in the cells [first, last).
-    void updateBricks(const Dims& first, const Dims& last);
-    // Held values of voxels [x0, x1) of row (y, z), NaN where nothing is held.
-    void gatherRow(int64_t y, int64_t z, int64_t x0, int64_t x1, float* out) const;
+    void updateBricks(const Dims& first, const Dims& last) const;
 
     Layout layout_;
     VolumeInfo info_;
@@ -115,7 +119,15 @@ private:
     std::vector<uint64_t> generations_;
     std::vector<float> cellMin_, cellMax_;
     Dims brickGrid_{0, 0, 0};
-    std::vector<float> brickMin_, brickMax_;
+    mutable std::vector<uint32_t> brickBins_;
+    mutable Dims dirtyFirst_{0, 0, 0}, dirtyLast_{0, 0, 0}; // cells placed since; empty if none
+    struct Lock { // a mutex that copies and moves as a fresh one
+        std::mutex mutex;
+        Lock() = default;
+        Lock(const Lock&) {}
+        Lock& operator=(const Lock&) { return *this; }
+    };
+    mutable Lock bricksLock_;
     uint64_t nextGeneration_ = 1;
 };
 

@@ -81,6 +81,10 @@ Box unread(const Box& inner, const Box& outer, int principalAxis) {
     return r;
 }
 
+bool sameBox(const Box& a, const Box& b) {
+    return a.origin == b.origin && a.size == b.size;
+}
+
 bool inside(const Box& a, const Box& b) {
     if (a.size[0] <= 0 || a.size[1] <= 0 || a.size[2] <= 0) return true;
     for (int i = 0; i < 3; ++i)
@@ -130,8 +134,16 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             }
 
     if (all_) {
-        front_.assign(parts, Image());
-        back_.assign(parts, Image());
+        // Keep the images' memory (first touches of fresh pages are slow): clear them instead.
+        front_.resize(parts);
+        back_.resize(parts);
+        for (size_t p = 0; p < parts; ++p)
+            for (Image* im : {&front_[p], &back_[p]}) {
+                if (im->width() == sw.intermediateWidth() && im->height() == sw.intermediateHeight())
+                    im->clear();
+                else
+                    *im = Image();
+            }
     }
     stats_ = {};
     stats_.partsTotal = 2 * L + 1;
@@ -140,6 +152,16 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         const size_t p = static_cast<size_t>(i);
         if (!dirty[p]) continue;
         const Box* inner = i < L ? &shells_[p + 1] : nullptr;
+        if (inner && sameBox(*inner, shells_[p])) {
+            // An empty shell (the ROI reached the layer's border): no samples, nothing to cast.
+            for (Image* im : {&front_[p], &back_[p]}) {
+                if (im->width() != sw.intermediateWidth() || im->height() != sw.intermediateHeight())
+                    *im = Image(sw.intermediateWidth(), sw.intermediateHeight());
+                else
+                    im->clear();
+            }
+            continue;
+        }
         stats_.render.add(sw.renderShell(shells_[p], inner, front_[p], back_[p]));
         stats_.partsRendered += inner ? 2 : 1;
     }

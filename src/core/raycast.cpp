@@ -95,6 +95,58 @@ struct Tracer {
     // Empty-space skipping, when bricksTransparent is set.
     const uint8_t* bricksTransparent = nullptr;
     std::array<int64_t, 3> bricks{};
+    // Gradient shading (TransferFunction::shading): the unit vector towards the viewer in mm
+    // and the spacing, to take the gradient in mm.
+    bool shade = false;
+    std::array<double, 3> light{};
+    std::array<double, 3> spacing{1, 1, 1};
+
+    // The trilinear field of the voxels extended by zeros beyond the domain (a cut through the
+    // volume is a face, lit as one), at any point.
+    float fieldZero(double x, double y, double z) const {
+        const double p[3] = {x, y, z};
+        int64_t i[3];
+        float f[3];
+        for (int a = 0; a < 3; ++a) {
+            i[a] = static_cast<int64_t>(std::floor(p[a]));
+            f[a] = static_cast<float>(p[a] - static_cast<double>(i[a]));
+        }
+        auto at = [&](int64_t dx, int64_t dy, int64_t dz) {
+            const int64_t q[3] = {i[0] + dx, i[1] + dy, i[2] + dz};
+            for (int a = 0; a < 3; ++a)
+                if (q[a] < 0 || static_cast<double>(q[a]) > hi[a]) return 0.0f;
+            return static_cast<float>(
+                voxels[q[0] * stride[0] + q[1] * stride[1] + q[2] * stride[2]]);
+        };
+        auto lerp = [](float a, float b, float t) { return a + t * (b - a); };
+        const float c00 = lerp(at(0, 0, 0), at(1, 0, 0), f[0]);
+        const float c10 = lerp(at(0, 1, 0), at(1, 1, 0), f[0]);
+        const float c01 = lerp(at(0, 0, 1), at(1, 0, 1), f[0]);
+        const float c11 = lerp(at(0, 1, 1), at(1, 1, 1), f[0]);
+        return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
+    }
+
+    // The sample lit as kShadeAmbient describes, with the normal from central differences of
+    // that field one voxel either side, in mm.
+    Rgba lit(const Rgba& s, double x, double y, double z) const {
+        double g[3], len = 0;
+        for (int a = 0; a < 3; ++a) {
+            double lo[3] = {x, y, z}, up[3] = {x, y, z};
+            lo[a] -= 1;
+            up[a] += 1;
+            g[a] = static_cast<double>(fieldZero(up[0], up[1], up[2]) -
+                                       fieldZero(lo[0], lo[1], lo[2])) /
+                   (2 * spacing[a]);
+            len += g[a] * g[a];
+        }
+        if (!(len > 0)) return s;
+        const double c =
+            std::fabs(g[0] * light[0] + g[1] * light[1] + g[2] * light[2]) / std::sqrt(len);
+        const float d = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
+        const float sp = static_cast<float>(kShadeSpecular * shininess(c)) * s.a;
+        return {std::min(s.r * d + sp, s.a), std::min(s.g * d + sp, s.a),
+                std::min(s.b * d + sp, s.a), s.a};
+    }
 
     // The range of k for which p0 + k·step lies in the domain; empty when first > last.
     std::pair<int64_t, int64_t> clip(const Vec3& p0) const {
@@ -181,7 +233,8 @@ struct Tracer {
             const float c01 = lerp(load(v, sz), load(v, sz + sx), fx);
             const float c11 = lerp(load(v, sz + sy), load(v, sz + sy + sx), fx);
             const float value = lerp(lerp(c00, c10, fy), lerp(c01, c11, fy), fz);
-            const Rgba& s = table->sample(value);
+            const Rgba& entry = table->sample(value);
+            const Rgba s = shade && entry.a > 0 ? lit(entry, x, y, z) : entry;
             if constexpr (kMip) {
                 acc = {std::max(acc.r, s.r), std::max(acc.g, s.g), std::max(acc.b, s.b),
                        std::max(acc.a, s.a)};
@@ -224,6 +277,16 @@ Image raycast(const Volume& volume, const TransferFunction& tf, const View& view
     tracer.table = &table;
     tracer.mode = table.mode();
     tracer.termination = static_cast<float>(options.terminationTransmittance);
+    if (tf.shading && table.mode() == RenderMode::EmissionAbsorption) {
+        tracer.shade = true;
+        double len = 0;
+        for (int a = 0; a < 3; ++a) {
+            tracer.spacing[a] = volume.info.spacing[a];
+            tracer.light[a] = cam.direction[a] * volume.info.spacing[a];
+            len += tracer.light[a] * tracer.light[a];
+        }
+        for (double& c : tracer.light) c /= std::sqrt(len);
+    }
     const std::array<int64_t, 3> strides{1, dims[0], dims[0] * dims[1]};
     for (int a = 0; a < 3; ++a) {
         tracer.hi[a] = static_cast<double>(dims[a] - 1);

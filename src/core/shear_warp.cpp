@@ -6,13 +6,46 @@
 #include <cassert>
 #include <cmath>
 #include <limits>
+#include <mutex>
+#include <system_error>
 #include <thread>
 
 namespace fovea {
 
 namespace {
 inline int64_t floorToInt(double x);
+
+// Per-render tables come from here and go back when the render is done: freed, blocks this
+// large go back to the system, and every frame would fault them in afresh.
+template <typename T> struct Pool {
+    std::mutex mutex;
+    std::vector<std::vector<T>> free;
+};
+template <typename T> Pool<T>& pool() {
+    static Pool<T> p;
+    return p;
+}
+template <typename T> std::vector<T> takeBuffer() {
+    Pool<T>& p = pool<T>();
+    const std::lock_guard lock(p.mutex);
+    if (p.free.empty()) return {};
+    std::vector<T> v = std::move(p.free.back());
+    p.free.pop_back();
+    return v;
+}
+template <typename T> void giveBuffer(std::vector<T>& v) {
+    if (v.capacity() == 0) return;
+    Pool<T>& p = pool<T>();
+    const std::lock_guard lock(p.mutex);
+    if (p.free.size() < 8) p.free.push_back(std::move(v));
+}
 } // namespace
+
+ShearWarp::~ShearWarp() {
+    giveBuffer(cells_);
+    giveBuffer(visible_);
+    giveBuffer(shadeTable_);
+}
 
 ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
                      const RenderOptions& options)
@@ -77,57 +110,148 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
     wvx_ = comp(cam.du, 1) - comp(cam.du, 2) * sj_;
     wvy_ = comp(cam.dv, 1) - comp(cam.dv, 2) * sj_;
 
+    auto makeShadeTable = [&] {
+        // A headlight: the light comes from the viewer, so the halfway vector is the light itself.
+        if (tf.shading && table_.mode() == RenderMode::EmissionAbsorption) {
+            shade_ = true;
+            const Spacing& sp = volume.info().spacing;
+            double l[3], len = 0;
+            for (int a = 0; a < 3; ++a) {
+                l[a] = cam.direction[a] * sp[a];
+                len += l[a] * l[a];
+            }
+            len = std::sqrt(len);
+            for (double& c : l) c /= len;
+            // Per code: the factor on the colour, then the specular term; code 0 (no gradient) and
+            // codes decodeNormal refuses leave the colour as it is.
+            shadeTable_ = takeBuffer<float>();
+            shadeTable_.assign(2 * 65536, 0.0f);
+            for (size_t c = 0; c < 65536; ++c) shadeTable_[2 * c] = 1.0f;
+            // |n·l| for every code, n in mm: the octahedral vector (decodeNormal before its
+            // normalization, which cancels) over the spacing. In float and without branches, so
+            // that the 65536 entries cost little per frame.
+            const float lx = static_cast<float>(l[0] / sp[0]),
+                        ly = static_cast<float>(l[1] / sp[1]),
+                        lz = static_cast<float>(l[2] / sp[2]);
+            const float wx = static_cast<float>(1 / (sp[0] * sp[0])),
+                        wy = static_cast<float>(1 / (sp[1] * sp[1])),
+                        wz = static_cast<float>(1 / (sp[2] * sp[2]));
+            for (int qx = 1; qx < 256; ++qx) {
+                const float ox = static_cast<float>(qx - 1) / 127 - 1;
+                float* row = shadeTable_.data() + 2 * (qx << 8);
+                for (int qy = 1; qy < 256; ++qy) {
+                    const float oy = static_cast<float>(qy - 1) / 127 - 1;
+                    const float z = 1 - std::fabs(ox) - std::fabs(oy);
+                    const bool fold = z < 0;
+                    const float x = fold ? (1 - std::fabs(oy)) * (ox < 0 ? -1.0f : 1.0f) : ox;
+                    const float y = fold ? (1 - std::fabs(ox)) * (oy < 0 ? -1.0f : 1.0f) : oy;
+                    const float c =
+                        std::min(1.0f, std::fabs(x * lx + y * ly + z * lz) /
+                                           std::sqrt(x * x * wx + y * y * wy + z * z * wz));
+                    const float c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
+                    static_assert(kShadeShininess == 20, "the power below is c^20");
+                    row[2 * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
+                    row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
+                }
+            }
+        }
+    };
+    // The shading table is made beside the bricks when a second thread may work.
+    std::thread helper;
+    try {
+        if (options.threads > 1) helper = std::thread(makeShadeTable);
+    } catch (const std::system_error&) {
+    }
+    if (!helper.joinable()) makeShadeTable();
+
+    // The cells of the extent, in (i, j, k) order.
+    const int cs = volume.cellShift();
+    cellsI_ = (n_[0] + volume.cellSide() - 1) >> cs;
+    cellsJ_ = (n_[1] + volume.cellSide() - 1) >> cs;
+    const int64_t cellsK = (n_[2] + volume.cellSide() - 1) >> cs;
+    cells_ = takeBuffer<CellRef>();
+    cells_.assign(static_cast<size_t>(cellsI_ * cellsJ_ * cellsK), CellRef{});
+    for (int64_t ck = 0; ck < cellsK; ++ck)
+        for (int64_t cj = 0; cj < cellsJ_; ++cj)
+            for (int64_t ci = 0; ci < cellsI_; ++ci) {
+                int64_t at[3];
+                at[axis_[0]] = ci;
+                at[axis_[1]] = cj;
+                at[axis_[2]] = ck;
+                const Tile* t = volume.cellTile(at[0], at[1], at[2]);
+                if (!t) continue;
+                CellRef& r = cells_[static_cast<size_t>((ck * cellsJ_ + cj) * cellsI_ + ci)];
+                const int64_t n = t->side;
+                const int64_t stride[3] = {1, n, n * n};
+                r.s = t->shift;
+                r.si = stride[axis_[0]];
+                r.sj = stride[axis_[1]];
+                r.sk = stride[axis_[2]];
+                // Tile origins are multiples of 2^shift, so (x - origin) >> shift = x >> shift -
+                // ...
+                r.off = -(t->origin[axis_[0]] >> r.s) * r.si - (t->origin[axis_[1]] >> r.s) * r.sj -
+                        (t->origin[axis_[2]] >> r.s) * r.sk;
+                r.vals = t->values.data();
+                if (!t->normals.empty()) r.normals = t->normals.data();
+            }
+
     // Which bricks can show. A brick holding nothing is never visible: its samples would read
     // values not held, and those are dropped.
     const Dims& bg = volume.brickGrid();
     const int bs = LayeredVolume::kBrickShift;
-    brickRowsJ_ = bg[axis_[1]];
+    brickRowsJ_ = (n_[1] + (1 << bs) - 1) >> bs;
     maskWords_ = (n_[0] + 2 * kMaskPad + 63) / 64 + 1;
-    visible_.assign(static_cast<size_t>(bg[axis_[2]] * brickRowsJ_ * maskWords_), 0);
-    int64_t bEnd[3];
+    const size_t brickRows = static_cast<size_t>(((n_[2] + (1 << bs) - 1) >> bs) * brickRowsJ_);
+    visible_ = takeBuffer<uint64_t>();
+    visible_.assign(brickRows * static_cast<size_t>(maskWords_), 0);
+    int64_t bEnd[3], bitStride[3];
     for (int a = 0; a < 3; ++a) bEnd[a] = std::min(bg[a], (dims[a] + (1 << bs) - 1) >> bs);
+    bitStride[axis_[0]] = int64_t{1} << bs;
+    bitStride[axis_[1]] = maskWords_ * 64;
+    bitStride[axis_[2]] = brickRowsJ_ * maskWords_ * 64;
+    const bool skip = options.skipEmpty;
+    const std::vector<uint32_t>& brickBins = volume.brickBins();
     for (int64_t bz = 0; bz < bEnd[2]; ++bz)
-        for (int64_t by = 0; by < bEnd[1]; ++by)
+        for (int64_t by = 0; by < bEnd[1]; ++by) {
+            const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
+            const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
+            // Bits gather in a register while the bricks fill one word (i along x).
+            int64_t word = -1;
+            uint64_t bits = 0;
             for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
-                const size_t b = static_cast<size_t>((bz * bg[1] + by) * bg[0] + bx);
-                const float lo = volume.brickMin(b), hi = volume.brickMax(b);
-                if (!(lo <= hi)) continue;
-                if (options.skipEmpty && table_.transparent(lo, hi)) continue;
-                const int64_t at[3] = {bx, by, bz};
-                const int64_t bi = at[axis_[0]], bj = at[axis_[1]], bk = at[axis_[2]];
-                const int64_t bit = (bi << bs) + kMaskPad;
-                visible_[static_cast<size_t>((bk * brickRowsJ_ + bj) * maskWords_ + (bit >> 6))] |=
-                    uint64_t{0xf} << (bit & 63);
+                const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
+                const int first = static_cast<int>(bins & 0xffff),
+                          last = static_cast<int>(bins >> 16);
+                // Without branches: which bricks show follows the data, not a pattern.
+                const bool shows = first <= last && (!skip || !table_.transparentBins(first, last));
+                const int64_t bit = bit0 + bx * bitStride[0];
+                if (bit >> 6 != word) {
+                    if (bits) visible_[static_cast<size_t>(word)] |= bits;
+                    word = bit >> 6;
+                    bits = 0;
+                }
+                bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
             }
-
-    // A headlight: the light comes from the viewer, so the halfway vector is the light itself.
-    if (tf.shading && table_.mode() == RenderMode::EmissionAbsorption) {
-        shade_ = true;
-        const Spacing& sp = volume.info().spacing;
-        double l[3], len = 0;
-        for (int a = 0; a < 3; ++a) {
-            l[a] = cam.direction[a] * sp[a];
-            len += l[a] * l[a];
+            if (bits) visible_[static_cast<size_t>(word)] |= bits;
         }
-        len = std::sqrt(len);
-        for (double& c : l) c /= len;
-        diffuse_.assign(65536, 1.0f);
-        specular_.assign(65536, 0.0f);
-        for (int code = 1; code < 65536; ++code) {
-            const std::array<double, 3> n = decodeNormal(static_cast<uint16_t>(code));
-            // Normals are in voxel units; the gradient in mm divides by the spacing.
-            double m[3], mlen = 0;
-            for (int a = 0; a < 3; ++a) {
-                m[a] = n[a] / sp[a];
-                mlen += m[a] * m[a];
-            }
-            if (!(mlen > 0)) continue;
-            const double c = std::fabs(m[0] * l[0] + m[1] * l[1] + m[2] * l[2]) / std::sqrt(mlen);
-            const double c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
-            diffuse_[static_cast<size_t>(code)] = static_cast<float>(kAmbient + kDiffuse * c);
-            specular_[static_cast<size_t>(code)] = static_cast<float>(kSpecular * c16 * c4);
+    // Per brick row, the span of bits set ([lo, hi), empty when lo >= hi).
+    visibleLo_.assign(brickRows, 0);
+    visibleHi_.assign(brickRows, 0);
+    for (size_t r = 0; r < brickRows; ++r) {
+        const uint64_t* row = visible_.data() + r * static_cast<size_t>(maskWords_);
+        int64_t lo = -1, hi = -1;
+        for (int64_t w = 0; w < maskWords_; ++w) {
+            if (!row[w]) continue;
+            if (lo < 0) lo = w * 64 + __builtin_ctzll(row[w]);
+            hi = w * 64 + 64 - __builtin_clzll(row[w]);
+        }
+        if (lo >= 0) {
+            visibleLo_[r] = lo;
+            visibleHi_[r] = hi;
         }
     }
+
+    if (helper.joinable()) helper.join();
 }
 
 namespace {
@@ -151,17 +275,6 @@ struct Span {
     int64_t lo = 0, hi = 0; // [lo, hi)
 };
 
-// A row of one tile as a slice's samples read it: value(i) for full-resolution i.
-struct Ref {
-    const float* vals = nullptr; // null: the cell holds nothing
-    const uint16_t* normals = nullptr;
-    const Tile* tile = nullptr;
-    int64_t off = 0, si = 0;
-    int s = 0;
-    float at(int64_t i) const { return vals[(i >> s) * si + off]; }
-    uint16_t normal(int64_t i) const { return normals ? normals[(i >> s) * si + off] : 0; }
-};
-
 // 64 bits of a bit row from bit `pos` on.
 inline uint64_t bitsAt(const uint64_t* row, int64_t pos) {
     const int64_t q = pos >> 6;
@@ -177,7 +290,9 @@ inline uint64_t spanBits(int64_t base, int64_t lo, int64_t hi) {
     return upTo & (~uint64_t{0} << a);
 }
 
-inline int lowestBit(uint64_t m) { return __builtin_ctzll(m); }
+inline int lowestBit(uint64_t m) {
+    return __builtin_ctzll(m);
+}
 
 } // namespace
 
@@ -189,8 +304,8 @@ inline int lowestBit(uint64_t m) { return __builtin_ctzll(m); }
 // Membership of a sample in a box depends only on its integer coordinates (i, j, k): the boxes
 // become, per slice, a span of u.
 template <bool kShade>
-void ShearWarp::renderRows(int v0, int v1, const Box& outer, const Box* inner, Image& front,
-                           Image& back, RenderStats& stats) const {
+void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner,
+                           Image& front, Image& back, RenderStats& stats) const {
     // Only rays within the outer box's projection can meet it.
     double uLo = std::numeric_limits<double>::max(), uHi = std::numeric_limits<double>::lowest();
     double vLo = uLo, vHi = uHi;
@@ -209,8 +324,8 @@ void ShearWarp::renderRows(int v0, int v1, const Box& outer, const Box* inner, I
     }
     const int64_t u0 = std::max(0, static_cast<int>(std::floor(uLo)) - 1);
     const int64_t u1 = std::min(width_, static_cast<int>(std::ceil(uHi)) + 2);
-    v0 = std::max(v0, static_cast<int>(std::floor(vLo)) - 1);
-    v1 = std::min(v1, static_cast<int>(std::ceil(vHi)) + 2);
+    const int v0 = std::max(0, static_cast<int>(std::floor(vLo)) - 1);
+    const int v1 = std::min(height_, static_cast<int>(std::ceil(vHi)) + 2);
     if (u0 >= u1 || v0 >= v1) return;
 
     // The samples of a box, per axis in i, j, k. Along i and j a sample reads the voxel after it
@@ -233,198 +348,271 @@ void ShearWarp::renderRows(int v0, int v1, const Box& outer, const Box* inner, I
     const LayeredVolume& vol = volume_;
     const ClassifyTable& table = table_;
     const bool mip = table.mode() == RenderMode::Mip;
+    const Rgba* entries = &table.entry(0);
+    const uint8_t* opaque = table.opaqueBins();
+    // Counted locally: through the reference every store would have to reach memory.
+    int64_t samples = 0, steps = 0;
     const float stopAlpha = static_cast<float>(1.0 - options_.terminationTransmittance);
     const bool terminate = options_.terminationTransmittance > 0 && !mip;
     const int cs = vol.cellShift();
     const int64_t cside = vol.cellSide();
     const int64_t ni = n_[0], nj = n_[1], nk = n_[2];
-    const int64_t cellsI = (ni + cside - 1) >> cs;
-    const Dims& grid = vol.cellGrid();
-    const int64_t cellStride[3] = {1, grid[0], grid[0] * grid[1]};
-    const int64_t csI = cellStride[axis_[0]], csJ = cellStride[axis_[1]],
-                  csK = cellStride[axis_[2]];
-    const int ax0 = axis_[0], ax1 = axis_[1], ax2 = axis_[2];
+    const int64_t csI = 1, csJ = cellsI_, csK = cellsI_ * cellsJ_;
     const int64_t* fI = floorI_.data();
     const int64_t* fJ = floorJ_.data();
     const bool fwd = forward_;
     auto kOf = [&](int64_t t) { return fwd ? t : nk - 1 - t; };
     const int64_t tA = fwd ? O[2].lo : nk - O[2].hi, tB = fwd ? O[2].hi : nk - O[2].lo;
 
-    auto makeRef = [&](int64_t ci, int64_t jj, int64_t k) {
-        Ref r;
-        const Tile* t = vol.cellTile(static_cast<size_t>(ci * csI + (jj >> cs) * csJ +
-                                                         (k >> cs) * csK));
-        if (!t) return r;
-        const int64_t n = t->side;
-        const int64_t stride[3] = {1, n, n * n};
-        r.tile = t;
-        r.s = t->shift;
-        r.si = stride[ax0];
-        // Tile origins are multiples of 2^shift, so (i - origin) >> shift = i >> shift - ...
-        r.off = ((jj - t->origin[ax1]) >> r.s) * stride[ax1] +
-                ((k - t->origin[ax2]) >> r.s) * stride[ax2] - (t->origin[ax0] >> r.s) * r.si;
-        r.vals = t->values.data();
-        if (!t->normals.empty()) r.normals = t->normals.data();
-        return r;
-    };
-
+    // Rows go through the slices a band at a time: in one slice the band reads neighbouring
+    // voxel rows of the same tiles, which keeps the reads in cache (and in the TLB).
+    constexpr int kRows = kBandRows;
     const int64_t words = (u1 - u0 + 63) / 64;
-    std::vector<uint64_t> go(static_cast<size_t>(words)), met(static_cast<size_t>(words));
-    std::vector<std::vector<int32_t>> wake(static_cast<size_t>(nk) + 1);
+    std::vector<uint64_t> goAll(static_cast<size_t>(kRows * words)), metAll(goAll.size());
+    struct Wake {
+        int32_t row, u;
+    };
+    std::vector<std::vector<Wake>> wake(static_cast<size_t>(nk) + 1);
     auto bitOf = [&](int64_t u) { return uint64_t{1} << ((u - u0) & 63); };
     auto wordOf = [&](int64_t u) { return static_cast<size_t>((u - u0) >> 6); };
 
-    for (int v = v0; v < v1; ++v) {
-        Rgba* f = &front.at(0, v);
-        Rgba* b = inner ? &back.at(0, v) : nullptr;
-        std::fill(f + u0, f + u1, Rgba{});
-        if (b) std::fill(b + u0, b + u1, Rgba{});
-        std::fill(go.begin(), go.end(), ~uint64_t{0});
-        std::fill(met.begin(), met.end(), 0);
-        int64_t hitLo = u1, hitHi = u0;
+    for (int band = firstBand; band * kRows < v1; band += bandStep) {
+        const int vb = std::max(v0, band * kRows);
+        const int rows = std::min(band * kRows + kRows, v1) - vb;
+        if (rows <= 0) continue;
+        int64_t hitLo[kRows], hitHi[kRows];
+        for (int r = 0; r < rows; ++r) {
+            std::fill(&front.at(0, vb + r) + u0, &front.at(0, vb + r) + u1, Rgba{});
+            if (inner) std::fill(&back.at(0, vb + r) + u0, &back.at(0, vb + r) + u1, Rgba{});
+            hitLo[r] = u1;
+            hitHi[r] = u0;
+        }
+        std::fill(goAll.begin(), goAll.end(), ~uint64_t{0});
+        std::fill(metAll.begin(), metAll.end(), 0);
         for (int64_t t = tA; t < tB; ++t) {
             auto& woken = wake[static_cast<size_t>(t)];
-            for (const int32_t u : woken) go[wordOf(u)] |= bitOf(u);
+            for (const Wake& w : woken)
+                goAll[static_cast<size_t>(w.row * words) + wordOf(w.u)] |= bitOf(w.u);
             woken.clear();
             const int64_t k = kOf(t);
-            const int64_t j0 = v + fJ[k];
-            if (j0 < O[1].lo || j0 >= O[1].hi) continue;
-            const int64_t fi = fI[k];
-            const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
-            if (ua >= ub) continue;
-            hitLo = std::min(hitLo, ua);
-            hitHi = std::max(hitHi, ub);
-            // Samples inside the inner box are not this part's; a ray meeting it turns to its
-            // back image, afresh.
-            int64_t ia = 0, ib = 0;
-            if (inner && j0 >= I[1].lo && j0 < I[1].hi && k >= I[2].lo && k < I[2].hi) {
-                ia = std::max(ua, I[0].lo - fi);
-                ib = std::min(ub, I[0].hi - fi);
-                for (int64_t q = (ia - u0) >> 6; ia < ib && q <= (ib - 1 - u0) >> 6; ++q) {
-                    const uint64_t m = spanBits(u0 + 64 * q, ia, ib);
-                    go[static_cast<size_t>(q)] |= m & ~met[static_cast<size_t>(q)];
-                    met[static_cast<size_t>(q)] |= m;
+            for (int r = 0; r < rows; ++r) {
+                const int v = vb + r;
+                uint64_t* go = goAll.data() + r * words;
+                uint64_t* met = metAll.data() + r * words;
+                Rgba* f = &front.at(0, v);
+                Rgba* b = inner ? &back.at(0, v) : nullptr;
+                const int64_t j0 = v + fJ[k];
+                if (j0 < O[1].lo || j0 >= O[1].hi) continue;
+                const int64_t fi = fI[k];
+                const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
+                if (ua >= ub) continue;
+                hitLo[r] = std::min(hitLo[r], ua);
+                hitHi[r] = std::max(hitHi[r], ub);
+                // Samples inside the inner box are not this part's; a ray meeting it turns to its
+                // back image, afresh.
+                int64_t ia = 0, ib = 0;
+                if (inner && j0 >= I[1].lo && j0 < I[1].hi && k >= I[2].lo && k < I[2].hi) {
+                    ia = std::max(ua, I[0].lo - fi);
+                    ib = std::min(ub, I[0].hi - fi);
+                    for (int64_t q = (ia - u0) >> 6; ia < ib && q <= (ib - 1 - u0) >> 6; ++q) {
+                        const uint64_t m = spanBits(u0 + 64 * q, ia, ib);
+                        go[static_cast<size_t>(q)] |= m & ~met[static_cast<size_t>(q)];
+                        met[static_cast<size_t>(q)] |= m;
+                    }
                 }
-            }
-            const uint64_t* row =
-                visible_.data() + ((k >> 2) * brickRowsJ_ + (j0 >> 2)) * maskWords_;
-            const int64_t j1 = std::min(j0 + 1, nj - 1);
-            const float fracI = fracI_[static_cast<size_t>(k)];
-            const float fracJ = fracJ_[static_cast<size_t>(k)];
-            const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
-            int64_t cur = -1;
-            Ref a0, b0, a1, b1;
-            for (int64_t q = (ua - u0) >> 6; q <= (ub - 1 - u0) >> 6; ++q) {
-                const int64_t base = u0 + 64 * q;
-                uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, ua, ub);
-                if (ia < ib) m &= ~spanBits(base, ia, ib);
-                if (!m) continue;
-                m &= bitsAt(row, base + fi + kMaskPad);
-                while (m) {
-                    const int bit = lowestBit(m);
-                    m &= m - 1;
-                    const int64_t u = base + bit;
-                    const int64_t i0 = u + fi, i1 = std::min(i0 + 1, ni - 1);
-                    const int64_t ci = i0 >> cs;
-                    if (ci != cur) {
-                        cur = ci;
-                        a0 = makeRef(ci, j0, k);
-                        b0 = makeRef(ci, j1, k);
-                        if (ci + 1 < cellsI) {
-                            a1 = makeRef(ci + 1, j0, k);
-                            b1 = makeRef(ci + 1, j1, k);
+                const size_t brickRow =
+                    static_cast<size_t>((k >> LayeredVolume::kBrickShift) * brickRowsJ_ +
+                                        (j0 >> LayeredVolume::kBrickShift));
+                const uint64_t* row = visible_.data() + brickRow * static_cast<size_t>(maskWords_);
+                // Only the rays over the brick row's visible stretch can take a sample.
+                const int64_t wa = std::max(ua, visibleLo_[brickRow] - kMaskPad - fi);
+                const int64_t wb = std::min(ub, visibleHi_[brickRow] - kMaskPad - fi);
+                if (wa >= wb) continue;
+                const int64_t j1 = std::min(j0 + 1, nj - 1);
+                const float fracI = fracI_[static_cast<size_t>(k)];
+                const float fracJ = fracJ_[static_cast<size_t>(k)];
+                const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
+                // Full-resolution cells read directly: rows j0 and j1 of the sample's cell (A,
+                // B) and, for a sample on its last column, of the next cell along i (A2, B2).
+                // Anything else (coarse, not held, clamped at the volume's end along i) takes
+                // the general path.
+                const int64_t rowCell = (j0 >> cs) * csJ + (k >> cs) * csK;
+                const int64_t rowCellB = (j1 >> cs) * csJ + (k >> cs) * csK;
+                struct Rows {
+                    const float* a = nullptr;
+                    const float* b = nullptr;
+                    const uint16_t* na = nullptr;
+                    const uint16_t* nb = nullptr;
+                    int64_t ra = 0, rb = 0, si = 0;
+                };
+                auto rowsOf = [&](int64_t ci, Rows& out) {
+                    const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
+                    const CellRef& cb = cells_[static_cast<size_t>(rowCellB + ci * csI)];
+                    if (!ca.vals || !cb.vals || ca.s != 0 || cb.s != 0 || ca.si != cb.si)
+                        return false;
+                    out = {ca.vals,
+                           cb.vals,
+                           ca.normals,
+                           cb.normals,
+                           j0 * ca.sj + k * ca.sk + ca.off,
+                           j1 * cb.sj + k * cb.sk + cb.off,
+                           ca.si};
+                    return true;
+                };
+                int64_t cur = -1, lastIn = -1, border = -1;
+                Rows r1, r2;
+                for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+                    const int64_t base = u0 + 64 * q;
+                    uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
+                    if (ia < ib) m &= ~spanBits(base, ia, ib);
+                    if (!m) continue;
+                    m &= bitsAt(row, base + fi + kMaskPad);
+                    while (m) {
+                        const int bit = lowestBit(m);
+                        m &= m - 1;
+                        const int64_t u = base + bit;
+                        const int64_t i0 = u + fi;
+                        const int64_t ci = i0 >> cs;
+                        if (ci != cur) {
+                            cur = ci;
+                            lastIn = border = -1;
+                            if (rowsOf(ci, r1)) {
+                                lastIn = std::min((ci << cs) + cside - 2, ni - 2);
+                                if ((ci << cs) + cside < ni && rowsOf(ci + 1, r2))
+                                    border = (ci << cs) + cside - 1;
+                            }
+                        }
+                        float val;
+                        int64_t count = 1;
+                        // Where the sample's normal is, read only if the sample shows.
+                        const uint16_t* normalAt = nullptr;
+                        if (i0 <= lastIn) {
+                            const int64_t x0 = i0 * r1.si, x1 = x0 + r1.si;
+                            val = bilinear(r1.a[r1.ra + x0], r1.a[r1.ra + x1], r1.b[r1.rb + x0],
+                                           r1.b[r1.rb + x1], fracI, fracJ);
+                            if constexpr (kShade) {
+                                const uint16_t* n = nearJ ? r1.nb : r1.na;
+                                if (n) normalAt = n + (nearJ ? r1.rb : r1.ra) + (nearI ? x1 : x0);
+                            }
+                        } else if (i0 == border) {
+                            const int64_t x0 = i0 * r1.si, x1 = (i0 + 1) * r2.si;
+                            val = bilinear(r1.a[r1.ra + x0], r2.a[r2.ra + x1], r1.b[r1.rb + x0],
+                                           r2.b[r2.rb + x1], fracI, fracJ);
+                            if constexpr (kShade) {
+                                const Rows& rn = nearI ? r2 : r1;
+                                const uint16_t* n = nearJ ? rn.nb : rn.na;
+                                if (n) normalAt = n + (nearJ ? rn.rb : rn.ra) + (nearI ? x1 : x0);
+                            }
                         } else {
-                            a1 = a0;
-                            b1 = b0;
+                            // General: reads in other cells (maybe not held, maybe another
+                            // tile or layer), clamped at the volume's border, or coarse.
+                            const int64_t i1 = std::min(i0 + 1, ni - 1);
+                            const int64_t ck = (k >> cs) * csK;
+                            const CellRef& c00 = cells_[static_cast<size_t>(rowCell + ci * csI)];
+                            const CellRef& c10 =
+                                cells_[static_cast<size_t>(rowCell + (i1 >> cs) * csI)];
+                            const CellRef& c01 =
+                                cells_[static_cast<size_t>((j1 >> cs) * csJ + ck + ci * csI)];
+                            const CellRef& c11 = cells_[static_cast<size_t>((j1 >> cs) * csJ + ck +
+                                                                            (i1 >> cs) * csI)];
+                            if (!c00.vals || !c10.vals || !c01.vals || !c11.vals) continue;
+                            const int s = c00.s;
+                            if (s > 0 && c00.vals == c10.vals && c00.vals == c01.vals &&
+                                c00.vals == c11.vals && (i0 >> s) == (i1 >> s) &&
+                                (j0 >> s) == (j1 >> s)) {
+                                // Inside one coarse voxel: every sample until the ray leaves it
+                                // (or the cell, or its part) is the same value, composited in
+                                // one closed-form step. The ray sleeps through the rest.
+                                val = c00.at(i0, j0, k);
+                                if constexpr (kShade)
+                                    if (c00.normals) normalAt = c00.normals + c00.index(i0, j0, k);
+                                const int64_t vs = int64_t{1} << s;
+                                const int64_t vi = i0 >> s << s, vj = j0 >> s << s,
+                                              vk = k >> s << s;
+                                const int64_t ci0 = i0 >> cs << cs, cj0 = j0 >> cs << cs,
+                                              ck0 = k >> cs << cs;
+                                const int64_t ilo = std::max({vi, ci0, O[0].lo});
+                                const int64_t ihi =
+                                    std::min({vi + vs - 2, ci0 + cside - 2, ni - 2, O[0].hi - 1});
+                                const int64_t jlo = std::max({vj, cj0, O[1].lo});
+                                const int64_t jhi =
+                                    std::min({vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
+                                const int64_t klo = std::max({vk, ck0, O[2].lo});
+                                const int64_t khi =
+                                    std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
+                                for (int64_t tt = t + 1; tt < tB; ++tt, ++count) {
+                                    const int64_t kk = kOf(tt);
+                                    if (kk < klo || kk > khi) break;
+                                    const int64_t ii = u + fI[kk], jj = v + fJ[kk];
+                                    if (ii < ilo || ii > ihi || jj < jlo || jj > jhi) break;
+                                    if (inner && ii >= I[0].lo && ii < I[0].hi && jj >= I[1].lo &&
+                                        jj < I[1].hi && kk >= I[2].lo && kk < I[2].hi)
+                                        break;
+                                }
+                            } else {
+                                val = bilinear(c00.at(i0, j0, k), c10.at(i1, j0, k),
+                                               c01.at(i0, j1, k), c11.at(i1, j1, k), fracI, fracJ);
+                                if constexpr (kShade) {
+                                    const CellRef& cn =
+                                        nearJ ? (nearI ? c11 : c01) : (nearI ? c10 : c00);
+                                    if (cn.normals)
+                                        normalAt = cn.normals +
+                                                   cn.index(nearI ? i1 : i0, nearJ ? j1 : j0, k);
+                                }
+                            }
                         }
-                    }
-                    const bool next = (i1 >> cs) != ci;
-                    const Ref& ra = next ? a1 : a0;
-                    const Ref& rb = next ? b1 : b0;
-                    if (!a0.vals || !b0.vals || !ra.vals || !rb.vals) continue; // not held
-                    float val;
-                    int64_t count = 1;
-                    uint16_t normal = 0;
-                    if ((a0.s | b0.s | ra.s | rb.s) == 0) {
-                        val = bilinear(a0.vals[i0 * a0.si + a0.off], ra.vals[i1 * ra.si + ra.off],
-                                       b0.vals[i0 * b0.si + b0.off], rb.vals[i1 * rb.si + rb.off],
-                                       fracI, fracJ);
-                        if constexpr (kShade) {
-                            const Ref& r = nearJ ? (nearI ? rb : b0) : (nearI ? ra : a0);
-                            normal = r.normal(nearI ? i1 : i0);
+                        samples += count;
+                        const int bin = table.bin(val);
+                        bool done = false;
+                        if (!kShade && count == 1 && !mip) {
+                            // A transparent entry composites to nothing, exactly, so there is no
+                            // branch on the data (which no predictor would guess). Lit, the
+                            // normal's lookup would cost more than the branch.
+                            const Rgba& e = entries[bin];
+                            Rgba& acc =
+                                inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
+                            steps += opaque[bin];
+                            const float tr = 1.0f - acc.a;
+                            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
+                                   acc.a + tr * e.a};
+                            done = terminate && acc.a >= stopAlpha;
+                        } else if (opaque[bin] || mip) {
+                            Rgba e = count > 1 ? table.run(val, count) : entries[bin];
+                            if constexpr (kShade) {
+                                const unsigned normal = normalAt ? *normalAt : 0u;
+                                const float d = shadeTable_[2u * normal],
+                                            sp = shadeTable_[2u * normal + 1] * e.a;
+                                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                                     std::min(e.b * d + sp, e.a), e.a};
+                            }
+                            Rgba& acc =
+                                inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
+                            ++steps;
+                            if (mip) {
+                                acc = {std::max(acc.r, e.r), std::max(acc.g, e.g),
+                                       std::max(acc.b, e.b), std::max(acc.a, e.a)};
+                            } else {
+                                const float tr = 1.0f - acc.a;
+                                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
+                                       acc.a + tr * e.a};
+                                // Done with this part; a ray that has not met the inner box yet is
+                                // taken up again when it does.
+                                done = terminate && acc.a >= stopAlpha;
+                            }
                         }
-                    } else if (a0.tile == b0.tile && a0.tile == ra.tile && a0.tile == rb.tile &&
-                               (i0 >> a0.s) == (i1 >> a0.s) && (j0 >> a0.s) == (j1 >> a0.s)) {
-                        // Inside one coarse voxel: every sample until the ray leaves it (or the
-                        // cell, or its part) is the same value, composited in one closed-form
-                        // step. The ray sleeps through the rest.
-                        val = a0.at(i0);
-                        if constexpr (kShade) normal = a0.normal(i0);
-                        const int s = a0.s;
-                        const int64_t vs = int64_t{1} << s;
-                        const int64_t vi = i0 >> s << s, vj = j0 >> s << s, vk = k >> s << s;
-                        const int64_t ci0 = i0 >> cs << cs, cj0 = j0 >> cs << cs,
-                                      ck0 = k >> cs << cs;
-                        const int64_t ilo = std::max({vi, ci0, O[0].lo});
-                        const int64_t ihi = std::min({vi + vs - 2, ci0 + cside - 2, ni - 2,
-                                                      O[0].hi - 1});
-                        const int64_t jlo = std::max({vj, cj0, O[1].lo});
-                        const int64_t jhi = std::min({vj + vs - 2, cj0 + cside - 2, nj - 2,
-                                                      O[1].hi - 1});
-                        const int64_t klo = std::max({vk, ck0, O[2].lo});
-                        const int64_t khi = std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
-                        for (int64_t tt = t + 1; tt < tB; ++tt, ++count) {
-                            const int64_t kk = kOf(tt);
-                            if (kk < klo || kk > khi) break;
-                            const int64_t ii = u + fI[kk], jj = v + fJ[kk];
-                            if (ii < ilo || ii > ihi || jj < jlo || jj > jhi) break;
-                            if (inner && ii >= I[0].lo && ii < I[0].hi && jj >= I[1].lo &&
-                                jj < I[1].hi && kk >= I[2].lo && kk < I[2].hi)
-                                break;
-                        }
-                    } else {
-                        val = bilinear(a0.at(i0), ra.at(i1), b0.at(i0), rb.at(i1), fracI, fracJ);
-                        if constexpr (kShade) {
-                            const Ref& r = nearJ ? (nearI ? rb : b0) : (nearI ? ra : a0);
-                            normal = r.normal(nearI ? i1 : i0);
-                        }
-                    }
-                    stats.samples += count;
-                    const Rgba& one = table.sample(val);
-                    const bool sleep = count > 1;
-                    if (sleep) {
-                        go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
-                        if (t + count < tB) wake[static_cast<size_t>(t + count)].push_back(
-                            static_cast<int32_t>(u));
-                    }
-                    if (one.a == 0 && !mip) continue;
-                    Rgba e = sleep ? table.run(val, count) : one;
-                    if constexpr (kShade) {
-                        const float d = diffuse_[normal], sp = specular_[normal] * e.a;
-                        e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
-                             std::min(e.b * d + sp, e.a), e.a};
-                    }
-                    Rgba& acc = inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
-                    ++stats.steps;
-                    if (mip) {
-                        acc = {std::max(acc.r, e.r), std::max(acc.g, e.g), std::max(acc.b, e.b),
-                               std::max(acc.a, e.a)};
-                        continue;
-                    }
-                    const float tr = 1.0f - acc.a;
-                    acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
-                    if (terminate && acc.a >= stopAlpha) {
-                        // Done with this part; a ray that has not met the inner box yet is
-                        // taken up again when it does.
-                        go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
-                        if (sleep && t + count < tB) wake[static_cast<size_t>(t + count)].pop_back();
+                        if (done || count > 1) go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
+                        if (!done && count > 1 && t + count < tB)
+                            wake[static_cast<size_t>(t + count)].push_back(
+                                {r, static_cast<int32_t>(u)});
                     }
                 }
             }
         }
-        for (auto& w : wake) w.clear();
-        if (hitLo < hitHi) stats.rays += hitHi - hitLo;
+        for (int r = 0; r < rows; ++r)
+            if (hitLo[r] < hitHi[r]) stats.rays += hitHi[r] - hitLo[r];
     }
+    stats.samples += samples;
+    stats.steps += steps;
 }
 RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& front,
                                    Image& back) const {
@@ -432,21 +620,23 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     if (inner && (back.width() != width_ || back.height() != height_))
         back = Image(width_, height_);
     const int threads = std::clamp(options_.threads, 1, 64);
+    auto rows = [&](int first, int step, RenderStats& stats) {
+        if (shade_)
+            renderRows<true>(first, step, outer, inner, front, back, stats);
+        else
+            renderRows<false>(first, step, outer, inner, front, back, stats);
+    };
     if (threads == 1) {
         RenderStats stats;
-        renderRows(0, height_, outer, inner, front, back, stats);
+        rows(0, 1, stats);
         return stats;
     }
     // Interleaved bands of rows keep the threads' loads even (the volume is not uniform).
     std::vector<RenderStats> part(static_cast<size_t>(threads));
     std::vector<std::thread> pool;
-    constexpr int kBand = 8;
-    for (int w = 0; w < threads; ++w)
-        pool.emplace_back([&, w] {
-            for (int v0 = w * kBand; v0 < height_; v0 += threads * kBand)
-                renderRows(v0, std::min(height_, v0 + kBand), outer, inner, front, back,
-                           part[static_cast<size_t>(w)]);
-        });
+    for (int w = 1; w < threads; ++w)
+        pool.emplace_back([&, w] { rows(w, threads, part[static_cast<size_t>(w)]); });
+    rows(0, threads, part[0]);
     for (auto& th : pool) th.join();
     RenderStats stats;
     for (const auto& p : part) stats.add(p);
@@ -459,34 +649,67 @@ RenderStats ShearWarp::renderAll(Image& intermediate) const {
     return renderShell(all, nullptr, intermediate, unused);
 }
 
+void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1) const {
+    const int w = im.width(), h = im.height();
+    auto px = [&](int64_t x, int64_t y) {
+        if (x < 0 || y < 0 || x >= w || y >= h) return Rgba{};
+        return im.at(static_cast<int>(x), static_cast<int>(y));
+    };
+    for (int y = y0; y < y1; ++y) {
+        Rgba* dst = &out.at(0, y);
+        for (int x = 0; x < view_.width; ++x) {
+            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
+            // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
+            // of half-transparent pixels fades out past the volume.
+            if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
+                dst[x] = Rgba{};
+                continue;
+            }
+            const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
+            const float wx = static_cast<float>(u - static_cast<double>(x0));
+            const float wy = static_cast<float>(v - static_cast<double>(y0r));
+            Rgba a, b, c, d;
+            if (x0 + 1 < w && y0r + 1 < h) {
+                const Rgba* p = &im.at(static_cast<int>(x0), static_cast<int>(y0r));
+                a = p[0];
+                b = p[1];
+                c = p[w];
+                d = p[w + 1];
+            } else {
+                a = px(x0, y0r);
+                b = px(x0 + 1, y0r);
+                c = px(x0, y0r + 1);
+                d = px(x0 + 1, y0r + 1);
+            }
+            // Four channels at once (one SSE register each).
+            using F4 = float __attribute__((vector_size(16)));
+            F4 fa, fb, fc, fd;
+            __builtin_memcpy(&fa, &a, sizeof fa);
+            __builtin_memcpy(&fb, &b, sizeof fb);
+            __builtin_memcpy(&fc, &c, sizeof fc);
+            __builtin_memcpy(&fd, &d, sizeof fd);
+            const F4 top = fa + wx * (fb - fa), bottom = fc + wx * (fd - fc);
+            const F4 mixed = top + wy * (bottom - top);
+            dst[x] = {mixed[0], mixed[1], mixed[2], mixed[3]};
+        }
+    }
+}
+
 void ShearWarp::warp(const Image& im, Image& out) const {
     if (out.width() != view_.width || out.height() != view_.height)
         out = Image(view_.width, view_.height);
-    auto px = [&](int64_t x, int64_t y) {
-        if (x < 0 || y < 0 || x >= im.width() || y >= im.height()) return Rgba{};
-        return im.at(static_cast<int>(x), static_cast<int>(y));
-    };
-    for (int y = 0; y < view_.height; ++y)
-        for (int x = 0; x < view_.width; ++x) {
-            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
-            const double fu = std::floor(u), fv = std::floor(v);
-            // Outside [0, size - 1] lies outside the volume (the domain ends at the last voxel
-            // centre, as the ray caster's does): no fringe from interpolating with nothing.
-            if (u < 0 || v < 0 || u > im.width() - 1 || v > im.height() - 1) {
-                out.at(x, y) = Rgba{};
-                continue;
-            }
-            const int64_t x0 = static_cast<int64_t>(fu), y0 = static_cast<int64_t>(fv);
-            const float wx = static_cast<float>(u - fu), wy = static_cast<float>(v - fv);
-            const Rgba a = px(x0, y0), b = px(x0 + 1, y0), c = px(x0, y0 + 1),
-                       d = px(x0 + 1, y0 + 1);
-            auto mix = [&](float p, float q, float r, float s) {
-                const float top = p + wx * (q - p), bottom = r + wx * (s - r);
-                return top + wy * (bottom - top);
-            };
-            out.at(x, y) = {mix(a.r, b.r, c.r, d.r), mix(a.g, b.g, c.g, d.g),
-                            mix(a.b, b.b, c.b, d.b), mix(a.a, b.a, c.a, d.a)};
-        }
+    const int threads = std::clamp(options_.threads, 1, 64);
+    if (threads == 1 || view_.height < 2 * threads) {
+        warpRows(im, out, 0, view_.height);
+        return;
+    }
+    std::vector<std::thread> pool;
+    for (int t = 1; t < threads; ++t) {
+        const int y0 = view_.height * t / threads, y1 = view_.height * (t + 1) / threads;
+        pool.emplace_back([&, y0, y1] { warpRows(im, out, y0, y1); });
+    }
+    warpRows(im, out, 0, view_.height / threads);
+    for (auto& th : pool) th.join();
 }
 
 Image renderShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,

@@ -38,11 +38,13 @@ struct RenderStats {
 // Every region is read at the layer it is held at: inside one coarse voxel the samples are equal
 // and a run of n of them composites in one closed-form step. Samples are assigned to boxes by
 // position, so a ray's samples can be split into disjoint parts (front / inner / back) whose
-// images compose (over) exactly to the one-pass image.
+// images compose (over) exactly to the one-pass image. With TransferFunction::shading a sample
+// is lit with its nearest voxel's normal (a run with its coarse voxel's; Tile::normals).
 class ShearWarp {
 public:
     ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
               const RenderOptions& options = {});
+    ~ShearWarp();
 
     int intermediateWidth() const { return width_; }
     int intermediateHeight() const { return height_; }
@@ -61,9 +63,12 @@ public:
     void warp(const Image& intermediate, Image& out) const;
 
 private:
-    struct Ray;
-    void renderRows(int v0, int v1, const Box& outer, const Box* inner, Image& front, Image& back,
-                    RenderStats& stats) const;
+    // Bands firstBand, firstBand + bandStep, ... of kBandRows rows.
+    static constexpr int kBandRows = 8;
+    template <bool kShade>
+    void renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner, Image& front,
+                    Image& back, RenderStats& stats) const;
+    void warpRows(const Image& intermediate, Image& out, int y0, int y1) const;
 
     const LayeredVolume& volume_;
     ClassifyTable table_;
@@ -77,15 +82,29 @@ private:
     int width_ = 0, height_ = 0;
     // Warp: intermediate coordinates of the centre of image pixel (px, py).
     double wu0_ = 0, wux_ = 0, wuy_ = 0, wv0_ = 0, wvx_ = 0, wvy_ = 0;
+    // Per cell, its tile as the renderer reads it, in (i, j, k).
+    struct CellRef {
+        const float* vals = nullptr; // null: the cell holds nothing
+        const uint16_t* normals = nullptr;
+        int64_t off = 0, si = 0, sj = 0, sk = 0;
+        int s = 0;
+        int64_t index(int64_t i, int64_t j, int64_t k) const {
+            return (i >> s) * si + (j >> s) * sj + (k >> s) * sk + off;
+        }
+        float at(int64_t i, int64_t j, int64_t k) const { return vals[index(i, j, k)]; }
+    };
+    std::vector<CellRef> cells_; // the extent's cells, i fastest
+    int64_t cellsI_ = 0, cellsJ_ = 0;
     // Per brick row (brick k, brick j), one bit per i (offset by kMaskPad): set where the brick
-    // holds something visible (see LayeredVolume::brickMin), so a row of rays finds the samples
+    // holds something visible (see LayeredVolume::brickBins), so a row of rays finds the samples
     // worth taking in a slice with a few word operations.
     static constexpr int64_t kMaskPad = 64;
     std::vector<uint64_t> visible_;
     int64_t maskWords_ = 0, brickRowsJ_ = 0;
+    std::vector<int64_t> visibleLo_, visibleHi_;
     // Gradient shading: per normal code, the factor on the colour and the specular term.
     bool shade_ = false;
-    std::vector<float> diffuse_, specular_;
+    std::vector<float> shadeTable_; // per code: colour factor, specular term
     // Per slice k: integer part and fraction of where ray (0, 0) crosses it, along i and j.
     std::vector<int64_t> floorI_, floorJ_;
     std::vector<float> fracI_, fracJ_;

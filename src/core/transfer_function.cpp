@@ -33,6 +33,7 @@ struct Preset {
     std::string_view name;
     Units units;
     std::vector<Point> points;
+    bool shading; // surfaces read better lit; translucent functions show no surface to light
 };
 
 // The values and their reasons are tabled in docs/transfer-functions.md; keep the two in step.
@@ -44,26 +45,30 @@ const std::vector<Preset>& presets() {
          Units::Normalized,
          {{0.00, 0.00f, 0.00f, 0.00f, 0.000f},
           {0.06, 0.06f, 0.06f, 0.06f, 0.000f},
-          {1.00, 1.00f, 1.00f, 1.00f, 0.050f}}},
+          {1.00, 1.00f, 1.00f, 1.00f, 0.050f}},
+         false},
         {"mri-skin",
          Units::Normalized,
          {{0.00, 0.93f, 0.75f, 0.62f, 0.00f},
           {0.08, 0.93f, 0.75f, 0.62f, 0.00f},
           {0.18, 0.93f, 0.75f, 0.62f, 0.85f},
-          {1.00, 0.98f, 0.86f, 0.76f, 0.90f}}},
+          {1.00, 0.98f, 0.86f, 0.76f, 0.90f}},
+         true},
         {"mri-brain",
          Units::Normalized,
          {{0.00, 0.00f, 0.00f, 0.00f, 0.000f},
           {0.22, 0.55f, 0.30f, 0.30f, 0.000f},
           {0.32, 0.85f, 0.55f, 0.55f, 0.015f},
           {0.45, 0.95f, 0.85f, 0.80f, 0.030f},
-          {1.00, 1.00f, 1.00f, 1.00f, 0.080f}}},
+          {1.00, 1.00f, 1.00f, 1.00f, 0.080f}},
+         false},
         {"ct-bone",
          Units::Physical,
          {{-1024, 0.95f, 0.92f, 0.82f, 0.00f},
           {200, 0.95f, 0.92f, 0.82f, 0.00f},
           {400, 0.95f, 0.92f, 0.82f, 0.80f},
-          {1000, 1.00f, 0.98f, 0.92f, 0.90f}}},
+          {1000, 1.00f, 0.98f, 0.92f, 0.90f}},
+         true},
         {"ct-soft-tissue",
          Units::Physical,
          {{-1024, 0.85f, 0.60f, 0.40f, 0.000f},
@@ -72,7 +77,8 @@ const std::vector<Preset>& presets() {
           {40, 0.80f, 0.20f, 0.15f, 0.040f},
           {100, 0.90f, 0.30f, 0.25f, 0.050f},
           {200, 0.95f, 0.92f, 0.85f, 0.005f},
-          {400, 0.95f, 0.92f, 0.85f, 0.010f}}},
+          {400, 0.95f, 0.92f, 0.85f, 0.010f}},
+         false},
     };
     return all;
 }
@@ -136,6 +142,7 @@ TransferFunction transferFunctionPreset(std::string_view name) {
             tf.name = std::string(p.name);
             tf.units = p.units;
             tf.points = p.points;
+            tf.shading = p.shading;
             return tf;
         }
     fail("unknown transfer function preset '{}' (presets: {})", name, presetList());
@@ -174,9 +181,13 @@ TransferFunction parseTransferFunctionJson(std::string_view json, const std::str
                 tf.mode = RenderMode::Xray;
             else
                 fail("{}: unknown mode {} (ea, mip or xray)", name, mode);
+        } else if (key == "shading") {
+            if (!value.is_boolean())
+                fail("{}: \"shading\" must be true or false, got {}", name, value.dump());
+            tf.shading = value.get<bool>();
         } else if (key != "points") {
             // A misspelt key would otherwise be silently ignored and its intent lost.
-            fail("{}: unknown key \"{}\" (name, units, mode, points)", name, key);
+            fail("{}: unknown key \"{}\" (name, units, mode, shading, points)", name, key);
         }
     }
 
@@ -226,7 +237,8 @@ ClassifyTable::ClassifyTable(const TransferFunction& tf, const VolumeInfo& info,
                              double valueMax, double stepMm, double referenceMm)
     : mode_(tf.mode) {
     validate(tf, tf.name.empty() ? std::string("transfer function") : tf.name);
-    const double exponent = stepMm / referenceMm;
+    // A maximum does not accumulate along the ray: its opacity must not depend on the step.
+    const double exponent = tf.mode == RenderMode::Mip ? 1.0 : stepMm / referenceMm;
     if (!std::isfinite(valueMin) || !std::isfinite(valueMax))
         fail("transfer function '{}': value range [{}, {}] is not finite", tf.name, valueMin,
              valueMax);
@@ -236,12 +248,12 @@ ClassifyTable::ClassifyTable(const TransferFunction& tf, const VolumeInfo& info,
     if (!(valueMax > valueMin)) valueMax = valueMin + 1;
     const double range = valueMax - valueMin;
     const double scale = (kBins - 1) / range;
-    lo_ = static_cast<float>(valueMin);
-    scale_ = static_cast<float>(scale);
+    binning_ = binning(valueMin, valueMax);
 
     table_.assign(kBins, Rgba{});
     logTransmit_.assign(kBins, 0.0);
     opaqueBefore_.assign(kBins + 1, 0);
+    opaqueBin_.assign(kBins, 0);
     for (int b = 0; b < kBins; ++b) {
         const double stored = valueMin + b / scale;
         const double x = tf.units == Units::Normalized ? b / static_cast<double>(kBins - 1)
@@ -261,9 +273,15 @@ ClassifyTable::ClassifyTable(const TransferFunction& tf, const VolumeInfo& info,
                  static_cast<float>(p.b * corrected), a};
         logTransmit_[static_cast<size_t>(b)] =
             corrected >= 1 ? -std::numeric_limits<double>::infinity() : std::log1p(-corrected);
+        opaqueBin_[static_cast<size_t>(b)] = a > 0 ? 1 : 0;
         opaqueBefore_[static_cast<size_t>(b) + 1] =
             opaqueBefore_[static_cast<size_t>(b)] + (a > 0 ? 1 : 0);
     }
+}
+
+ClassifyTable::Binning ClassifyTable::binning(double valueMin, double valueMax) {
+    if (!(valueMax > valueMin)) valueMax = valueMin + 1;
+    return {static_cast<float>(valueMin), static_cast<float>((kBins - 1) / (valueMax - valueMin))};
 }
 
 Rgba ClassifyTable::run(float value, int64_t n) const {
