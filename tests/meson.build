@@ -36,6 +36,11 @@ test_wire = executable('test_wire', 'test_wire.cpp', 'test_util.cpp',
   dependencies : [transport_dep, gtest_dep, json_dep])
 test('wire', test_wire, env : test_env, timeout : 600, protocol : 'gtest')
 
+# Server and client over real sockets (tcp on 127.0.0.1 with wildcard ports, ipc in temp dirs).
+test_transport = executable('test_transport', 'test_transport.cpp', 'test_util.cpp',
+  dependencies : [transport_dep, gtest_dep])
+test('transport', test_transport, env : test_env, timeout : 600, protocol : 'gtest',
+  suite : 'transport')
 
 subdir('fuzz')
 

@@ -20,5 +20,6 @@ Command addValidateCommand(CLI::App& fovea);
 Command addPhantomCommand(CLI::App& fovea);
 Command addRenderCommand(CLI::App& fovea);
 Command addBenchCommand(CLI::App& fovea);
+Command addServeCommand(CLI::App& fovea);
 
 } // namespace fovea::apps

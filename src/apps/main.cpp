@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
         fovea::apps::addPlanCommand(app),     fovea::apps::addExportCommand(app),
         fovea::apps::addValidateCommand(app), fovea::apps::addPhantomCommand(app),
         fovea::apps::addRenderCommand(app),   fovea::apps::addBenchCommand(app),
+        fovea::apps::addServeCommand(app),
     };
     try {
         app.parse(argc, argv);

@@ -1,4 +1,4 @@
-# The apps are thin: argument parsing and printing over the core library.
+# The apps are thin: argument parsing and printing over the core and transport libraries.
 fovea_exe = executable('fovea',
   'main.cpp',
   'cli_util.cpp',
@@ -11,5 +11,6 @@ fovea_exe = executable('fovea',
   'cmd_phantom.cpp',
   'cmd_render.cpp',
   'cmd_bench.cpp',
-  dependencies : [core_dep, cli11_dep],
+  'cmd_serve.cpp',
+  dependencies : [core_dep, transport_dep, cli11_dep],
   install : true)

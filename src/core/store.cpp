@@ -116,30 +116,50 @@ bool Store::verifyNode(int64_t index) const {
     return checksum(code(index)) == entry(index).checksum;
 }
 
-template <typename T> void Store::decodeAs(int64_t index, std::span<T> out) const {
-    if (static_cast<int>(sizeof(T) * 8) != header_.coefficientBits)
-        fail("{}: coefficients are {}-bit, asked for {}-bit", path_, header_.coefficientBits,
-             sizeof(T) * 8);
-    const NodeKey key = layout_.keyOf(index);
-    if (static_cast<int64_t>(out.size()) != layout_.coefficientsIn(key))
-        fail("{}: node {} has {} coefficients, buffer holds {}", path_, index,
-             layout_.coefficientsIn(key), out.size());
-    if (!verifyNode(index))
-        fail("{}: node {} checksum mismatch: the store is corrupt", path_, index);
-    const NodeShape shape{layout_.k(), layout_.blocksIn(key), key.level};
-    std::span<const uint8_t> bytes = code(index);
-    if (!entry(index).has(NodeFlag::Quantized)) {
-        decodeNode(entry(index).codec, shape, bytes, out);
+namespace {
+
+template <typename T>
+void decodeCodeAs(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
+                  std::span<const uint8_t> bytes, std::span<T> out, const std::string& name) {
+    const int64_t index = layout.indexOf(key);
+    if (static_cast<int64_t>(out.size()) != layout.coefficientsIn(key))
+        fail("{}: node {} has {} coefficients, buffer holds {}", name, index,
+             layout.coefficientsIn(key), out.size());
+    if (bytes.size() != entry.size || checksum(bytes) != entry.checksum)
+        fail("{}: node {} checksum mismatch: the store is corrupt", name, index);
+    const NodeShape shape{layout.k(), layout.blocksIn(key), key.level};
+    if (!entry.has(NodeFlag::Quantized)) {
+        decodeNode(entry.codec, shape, bytes, out);
         return;
     }
     // Lossy mode: a u16 step, then the code of the indices; the values are index x step.
     if (key.level == kAverageLevel || bytes.size() < 2)
-        fail("{}: node {}: malformed quantized node", path_, index);
+        fail("{}: node {}: malformed quantized node", name, index);
     const uint32_t step = uint32_t{bytes[0]} | uint32_t{bytes[1]} << 8;
-    if (step < 2) fail("{}: node {}: quantizer step {} is not a step", path_, index, step);
-    decodeNode(entry(index).codec, shape, bytes.subspan(2), out);
+    if (step < 2) fail("{}: node {}: quantizer step {} is not a step", name, index, step);
+    decodeNode(entry.codec, shape, bytes.subspan(2), out);
     using U = std::make_unsigned_t<T>;
     for (T& v : out) v = static_cast<T>(static_cast<U>(v) * step); // wraps on hostile data
+}
+
+} // namespace
+
+void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
+                    std::span<const uint8_t> code, std::span<int32_t> out,
+                    const std::string& name) {
+    decodeCodeAs(layout, key, entry, code, out, name);
+}
+void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
+                    std::span<const uint8_t> code, std::span<int64_t> out,
+                    const std::string& name) {
+    decodeCodeAs(layout, key, entry, code, out, name);
+}
+
+template <typename T> void Store::decodeAs(int64_t index, std::span<T> out) const {
+    if (static_cast<int>(sizeof(T) * 8) != header_.coefficientBits)
+        fail("{}: coefficients are {}-bit, asked for {}-bit", path_, header_.coefficientBits,
+             sizeof(T) * 8);
+    decodeNodeCode(layout_, layout_.keyOf(index), entry(index), code(index), out, path_);
 }
 
 void Store::decode(int64_t index, std::span<int32_t> out) const {

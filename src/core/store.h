@@ -55,6 +55,15 @@ private:
     std::vector<IndexEntry> index_;
 };
 
+// Decodes one node's code as a store holds it, given the fields of its index entry (codec, flags,
+// checksum): checks the checksum, undoes the Quantized flag's step, and throws Error (prefixed
+// with `name` and the node's index) on a mismatch or a malformed code. Store::decode is this over
+// the mapping; a viewer calls it on a received payload so both decode a node identically.
+void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
+                    std::span<const uint8_t> code, std::span<int32_t> out, const std::string& name);
+void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
+                    std::span<const uint8_t> code, std::span<int64_t> out, const std::string& name);
+
 // What the validator found: every node's checksum (and, when asked, its decoding).
 struct ValidationReport {
     int64_t nodes = 0;
