@@ -7,6 +7,7 @@
 #include "prep.h"
 #include "progressive.h"
 #include "raycast.h"
+#include "render_test_util.h"
 #include "schedule.h"
 #include "shear_warp.h"
 #include "store.h"
@@ -18,26 +19,12 @@
 #include <string>
 
 using namespace fovea;
+using fovea::testing::exact;
+using fovea::testing::makeView;
 using fovea::testing::TempDir;
+using fovea::testing::testTf;
 
 namespace {
-
-// Translucent, with colour varying along the range, so errors in value, opacity or order show.
-TransferFunction testTf() {
-    TransferFunction tf;
-    tf.name = "test";
-    tf.points = {{0.0, 0, 0, 0, 0},
-                 {0.15, 0.9, 0.3, 0.1, 0.0},
-                 {0.5, 0.2, 0.8, 0.4, 0.12},
-                 {1.0, 1.0, 1.0, 0.9, 0.5}};
-    return tf;
-}
-
-RenderOptions exact() {
-    RenderOptions o;
-    o.terminationTransmittance = 0;
-    return o;
-}
 
 struct Prepared {
     TempDir dir;
@@ -81,15 +68,6 @@ Image renderHeld(const LayeredVolume& volume, const View& view,
     return renderShearWarp(volume.expandedToFullResolution(), tf, view, exact());
 }
 
-View makeView(double yaw, double pitch, int w = 96, int h = 96) {
-    View v;
-    v.yawDegrees = yaw;
-    v.pitchDegrees = pitch;
-    v.width = w;
-    v.height = h;
-    return v;
-}
-
 struct Case {
     Scheme scheme;
     double yaw, pitch;
@@ -107,7 +85,7 @@ TEST_P(ProgressiveInvariant, lastImageEqualsOneShotRenderOfHeldVolume) {
     const FoveaRequest fovea{{30, 25, 20}, 12};
     const Schedule schedule = makeSchedule(store.layout(), fovea, c.scheme);
     LayeredVolume volume = makeLayeredVolume(store);
-    const View view = makeView(c.yaw, c.pitch);
+    const View view = makeView(c.yaw, c.pitch, 96, 96);
     int iteration = 0;
     const Image last = renderProgressively(
         store, schedule, fovea, view, volume, [&](const ProgressiveRenderer& r) {
@@ -167,7 +145,7 @@ TEST(ShearWarp, skippingEmptySpaceAndThreadsChangeNoPixel) {
 TEST(ShearWarp, earlyTerminationChangesAPixelByAtMostTheThreshold) {
     const Volume v = readAll(*makePhantom(parsePhantomSpec("marschner-lobb:48")));
     const LayeredVolume lv = LayeredVolume::fromVolume(v, Layout(v.info.dims, {}));
-    const View view = makeView(10, 5);
+    const View view = makeView(10, 5, 96, 96);
     RenderOptions stop;
     stop.terminationTransmittance = 0.01;
     EXPECT_LE(maxChannelDifference(renderShearWarp(lv, testTf(), view, exact()),
@@ -203,7 +181,7 @@ TEST(Progressive, anIterationLeavesFinishedShellsAlone) {
         LayeredVolume volume = makeLayeredVolume(store);
         std::vector<ProgressiveRenderer::UpdateStats> stats;
         renderProgressively(store, makeSchedule(store.layout(), fovea, scheme), fovea,
-                            makeView(0, 0), volume,
+                            makeView(0, 0, 96, 96), volume,
                             [&](const ProgressiveRenderer& r) { stats.push_back(r.lastUpdate()); });
         ASSERT_EQ(stats.size(), static_cast<size_t>(L));
         EXPECT_EQ(stats[0].partsRendered, stats[0].partsTotal);

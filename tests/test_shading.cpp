@@ -7,6 +7,7 @@
 #include "phantoms.h"
 #include "prep.h"
 #include "raycast.h"
+#include "render_test_util.h"
 #include "shear_warp.h"
 #include "store.h"
 #include "test_util.h"
@@ -17,6 +18,9 @@
 #include <gtest/gtest.h>
 
 using namespace fovea;
+using fovea::testing::exact;
+using fovea::testing::exactRay;
+using fovea::testing::makeView;
 
 namespace {
 
@@ -27,27 +31,6 @@ TransferFunction surfaceTf(bool shading) {
     tf.points = {{0.0, 0.8, 0.6, 0.4, 0}, {0.3, 0.8, 0.6, 0.4, 0}, {0.5, 0.8, 0.6, 0.4, 0.9}};
     tf.shading = shading;
     return tf;
-}
-
-RenderOptions exact() {
-    RenderOptions o;
-    o.terminationTransmittance = 0;
-    return o;
-}
-
-RaycastOptions exactRay() {
-    RaycastOptions o;
-    o.terminationTransmittance = 0;
-    return o;
-}
-
-View makeView(double yaw, double pitch, int w = 64, int h = 64) {
-    View v;
-    v.yawDegrees = yaw;
-    v.pitchDegrees = pitch;
-    v.width = w;
-    v.height = h;
-    return v;
 }
 
 // A u8 volume from a function of the voxel position.

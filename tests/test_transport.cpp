@@ -8,6 +8,7 @@
 #include "pacing.h"
 #include "prep.h"
 #include "progressive.h"
+#include "render_test_util.h"
 #include "schedule.h"
 #include "server.h"
 #include "store.h"
@@ -29,7 +30,9 @@
 
 using namespace fovea;
 using namespace std::chrono_literals;
+using fovea::testing::exact;
 using fovea::testing::TempDir;
+using fovea::testing::testTf;
 using transport::Client;
 using transport::ClientOptions;
 using transport::Server;
@@ -38,22 +41,6 @@ using transport::ServerOptions;
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-TransferFunction testTf() {
-    TransferFunction tf;
-    tf.name = "test";
-    tf.points = {{0.0, 0, 0, 0, 0},
-                 {0.15, 0.9, 0.3, 0.1, 0.0},
-                 {0.5, 0.2, 0.8, 0.4, 0.12},
-                 {1.0, 1.0, 1.0, 0.9, 0.5}};
-    return tf;
-}
-
-RenderOptions exact() {
-    RenderOptions o;
-    o.terminationTransmittance = 0;
-    return o;
-}
 
 View testView() {
     View v;

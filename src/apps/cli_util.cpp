@@ -3,10 +3,23 @@
 #include "error.h"
 
 #include <charconv>
+#include <cmath>
+#include <cstdio>
 #include <fmt/core.h>
+#include <string>
 #include <sys/resource.h>
 
 namespace fovea::apps {
+
+std::pair<double, double> parseAngles(std::string_view text, std::string_view what) {
+    const std::string copy(text); // strtod needs a terminated string
+    double a = 0, b = 0;
+    char comma = 0, extra = 0;
+    if (std::sscanf(copy.c_str(), "%lf %c %lf %c", &a, &comma, &b, &extra) != 3 || comma != ',' ||
+        !std::isfinite(a) || !std::isfinite(b))
+        fail("{} {}: expected two numbers, as in 30,20", what, text);
+    return {a, b};
+}
 
 std::array<int64_t, 3> parseTriple(std::string_view text, std::string_view what) {
     std::array<int64_t, 3> out{};

@@ -4,11 +4,14 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <utility>
 
 namespace fovea::apps {
 
 // "100,105,75" -> {100, 105, 75}; throws Error naming `what` on anything else.
 std::array<int64_t, 3> parseTriple(std::string_view text, std::string_view what);
+// "30,20" -> {30, 20} (a view's yaw and pitch in degrees); throws Error naming `what` otherwise.
+std::pair<double, double> parseAngles(std::string_view text, std::string_view what);
 // 1536 -> "1.50 KiB"
 std::string humanBytes(uint64_t bytes);
 // Peak resident memory of this process so far, in bytes (getrusage).

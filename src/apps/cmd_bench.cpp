@@ -13,7 +13,7 @@
 #include <filesystem>
 #include <fmt/core.h>
 #include <fmt/os.h>
-#include <sstream>
+#include <tuple>
 
 namespace fovea::apps {
 
@@ -39,12 +39,7 @@ int runBenchRender(const BenchRenderArgs& args) {
     const FoveaRequest request{parseTriple(args.fovea, "--fovea"), args.foveaSize};
     validateFovea(layout, request);
     View view;
-    {
-        std::istringstream in(args.view);
-        char comma = 0;
-        if (!(in >> view.yawDegrees >> comma >> view.pitchDegrees) || comma != ',')
-            fail("--view {}: expected YAW,PITCH", args.view);
-    }
+    std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
     view.width = view.height = args.size;
     validateView(view);
     if (args.repeats < 1 || args.repeats > 100)

@@ -47,15 +47,6 @@ bool isStoreFile(const std::string& path) {
     return in.read(magic, sizeof magic) && std::memcmp(magic, kStoreMagic, sizeof magic) == 0;
 }
 
-std::pair<double, double> parsePair(const std::string& text, std::string_view what) {
-    double a = 0, b = 0;
-    char comma = 0, extra = 0;
-    if (std::sscanf(text.c_str(), "%lf %c %lf %c", &a, &comma, &b, &extra) != 3 || comma != ',' ||
-        !std::isfinite(a) || !std::isfinite(b))
-        fail("{} {}: expected two numbers, as in 30,20", what, text);
-    return {a, b};
-}
-
 std::pair<int, int> parseSize(const std::string& text) {
     int w = 0, h = 0;
     char x = 0, extra = 0;
@@ -70,7 +61,7 @@ double secondsSince(std::chrono::steady_clock::time_point t0) {
 
 int runRender(const RenderArgs& args) {
     View view;
-    std::tie(view.yawDegrees, view.pitchDegrees) = parsePair(args.view, "--view");
+    std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
     std::tie(view.width, view.height) = parseSize(args.image);
     view.zoom = args.zoom;
     validateView(view);
