@@ -103,8 +103,6 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     const size_t cells = static_cast<size_t>(voxelCount(cellGrid_));
     cells_.assign(cells, nullptr);
     generations_.assign(cells, 0);
-    cellMin_.assign(cells, 0);
-    cellMax_.assign(cells, 0);
     for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
     const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
     brickBins_.assign(bricks, kEmptyBrick);
@@ -154,7 +152,6 @@ LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layo
 void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
     assert(tile && tile->side > 0 && tile->layer >= 0 && tile->layer <= layout_.maxLayer());
     const int64_t reach = tile->side << tile->shift; // full-resolution voxels per axis
-    const Dims& dims = layout_.dims();
     Dims first{}, last{};
     for (int a = 0; a < 3; ++a) {
         first[a] = tile->origin[a] >> cellShift_;
@@ -173,28 +170,6 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
                 }
                 cells_[c] = tile;
                 generations_[c] = nextGeneration_++;
-                // The held range of the cell inside the original extent: what skipping reads.
-                float lo = std::numeric_limits<float>::max();
-                float hi = std::numeric_limits<float>::lowest();
-                const int s = tile->shift;
-                const int64_t c0[3] = {cx << cellShift_, cy << cellShift_, cz << cellShift_};
-                int64_t b[3], e[3];
-                for (int a = 0; a < 3; ++a) {
-                    const int64_t end = std::min(c0[a] + cellSide_, dims[a]);
-                    b[a] = (c0[a] - tile->origin[a]) >> s;
-                    e[a] = end > c0[a] ? ((end - 1 - tile->origin[a]) >> s) + 1 : b[a];
-                }
-                const int64_t n = tile->side;
-                for (int64_t z = b[2]; z < e[2]; ++z)
-                    for (int64_t y = b[1]; y < e[1]; ++y)
-                        for (int64_t x = b[0]; x < e[0]; ++x) {
-                            const float v = tile->values[static_cast<size_t>((z * n + y) * n + x)];
-                            lo = std::min(lo, v);
-                            hi = std::max(hi, v);
-                        }
-                if (lo > hi) lo = hi = 0; // wholly outside the extent: never sampled
-                cellMin_[c] = lo;
-                cellMax_[c] = hi;
             }
     if (changedFirst[0] >= changedLast[0]) return;
     const bool none = dirtyFirst_[0] >= dirtyLast_[0];

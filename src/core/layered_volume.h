@@ -87,9 +87,6 @@ public:
     uint64_t cellGeneration(int64_t cx, int64_t cy, int64_t cz) const {
         return generations_[static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx)];
     }
-    // Min and max of the held values of the cell inside the original extent.
-    float cellMin(size_t cell) const { return cellMin_[cell]; }
-    float cellMax(size_t cell) const { return cellMax_[cell]; }
     size_t cellIndex(int64_t cx, int64_t cy, int64_t cz) const {
         return static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx);
     }
@@ -117,7 +114,6 @@ private:
     Dims cellGrid_{0, 0, 0};
     std::vector<std::shared_ptr<const Tile>> cells_;
     std::vector<uint64_t> generations_;
-    std::vector<float> cellMin_, cellMax_;
     Dims brickGrid_{0, 0, 0};
     mutable std::vector<uint32_t> brickBins_;
     mutable Dims dirtyFirst_{0, 0, 0}, dirtyLast_{0, 0, 0}; // cells placed since; empty if none
