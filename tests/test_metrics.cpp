@@ -15,6 +15,7 @@
 #include <zlib.h>
 
 using namespace fovea;
+using fovea::testing::errorOf;
 using fovea::testing::readFile;
 using fovea::testing::TempDir;
 using fovea::testing::writeFile;
@@ -53,15 +54,6 @@ Image plusNoise(const Image& image, float amplitude) {
         p.b += amplitude * noise(rng);
     }
     return out;
-}
-
-std::string errorOf(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
 }
 
 Rgb8Image randomRgb8(int width, int height, uint32_t seed) {

@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 using namespace fovea;
+using fovea::testing::errorOf;
 using fovea::testing::TempDir;
 
 namespace {
@@ -32,15 +33,6 @@ void flipByte(const std::string& path, uint64_t offset) {
     c = static_cast<char>(c ^ 0x10);
     f.seekp(static_cast<std::streamoff>(offset));
     f.write(&c, 1);
-}
-
-std::string errorOf(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
 }
 
 } // namespace

@@ -10,18 +10,10 @@
 #include <random>
 
 using namespace fovea;
+using fovea::testing::errorOf;
 using fovea::testing::TempDir;
 
 namespace {
-
-std::string errorOf(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
-}
 
 VolumeInfo mriInfo() {
     VolumeInfo info;

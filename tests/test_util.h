@@ -45,6 +45,9 @@ void forEachStoredNode(
 // A seeded volume of smooth structure plus noise, so that wavelets and codecs see realistic data.
 Volume seededVolume(const Dims& dims, VoxelType type, uint32_t seed);
 
+// The message of the fovea::Error `f` throws, or "" when it throws none.
+std::string errorOf(const std::function<void()>& f);
+
 std::string readFile(const std::string& path);
 void writeFile(const std::string& path, const std::string& bytes);
 

@@ -142,14 +142,7 @@ void NodeCache::placeAll(LayeredVolume& volume) const {
 
 LayeredVolume makeLayeredVolume(const Store& store) {
     const StoreHeader& h = store.header();
-    VolumeInfo info;
-    info.dims = h.dims;
-    info.spacing = h.spacing;
-    info.sourceType = h.sourceType;
-    info.storedType = h.storedType;
-    info.scale = h.scale;
-    info.offset = h.offset;
-    info.description = h.description;
+    const VolumeInfo info = volumeInfoOf(h);
     return LayeredVolume(store.layout(), info, static_cast<float>(h.valueMin),
                          static_cast<float>(h.valueMax));
 }

@@ -25,14 +25,10 @@ template <typename T> Volume reconstructAs(const Store& store, int layer) {
     const int64_t side = layout.rootSide();
 
     Volume out;
+    out.info = volumeInfoOf(h);
     out.info.dims = {(h.dims[0] + st - 1) >> shift, (h.dims[1] + st - 1) >> shift,
                      (h.dims[2] + st - 1) >> shift};
     out.info.spacing = {h.spacing[0] * st, h.spacing[1] * st, h.spacing[2] * st};
-    out.info.sourceType = h.sourceType;
-    out.info.storedType = h.storedType;
-    out.info.scale = h.scale;
-    out.info.offset = h.offset;
-    out.info.description = h.description;
     out.voxels.resize(static_cast<size_t>(voxelCount(out.info.dims)));
 
     // Thesis layers hold sums of 8^shift voxels; lifting layers are already floor means.

@@ -200,4 +200,16 @@ ValidationReport validateStore(const Store& store, bool decodeEveryNode) {
     return report;
 }
 
+VolumeInfo volumeInfoOf(const StoreHeader& h) {
+    VolumeInfo info;
+    info.dims = h.dims;
+    info.spacing = h.spacing;
+    info.sourceType = h.sourceType;
+    info.storedType = h.storedType;
+    info.scale = h.scale;
+    info.offset = h.offset;
+    info.description = h.description;
+    return info;
+}
+
 } // namespace fovea

@@ -1,6 +1,7 @@
 #pragma once
 
 #include "store_format.h"
+#include "volume.h"
 
 #include <cstdint>
 #include <span>
@@ -63,6 +64,10 @@ void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& 
                     std::span<const uint8_t> code, std::span<int32_t> out, const std::string& name);
 void decodeNodeCode(const Layout& layout, const NodeKey& key, const IndexEntry& entry,
                     std::span<const uint8_t> code, std::span<int64_t> out, const std::string& name);
+
+// The volume a store holds, as a reader would describe it (original extent, spacing, types,
+// scale and offset, description).
+VolumeInfo volumeInfoOf(const StoreHeader& header);
 
 // What the validator found: every node's checksum (and, when asked, its decoding).
 struct ValidationReport {
