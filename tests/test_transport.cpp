@@ -8,7 +8,9 @@
 #include "pacing.h"
 #include "prep.h"
 #include "progressive.h"
+#include "recording.h"
 #include "render_test_util.h"
+#include "replay.h"
 #include "schedule.h"
 #include "server.h"
 #include "store.h"
@@ -30,6 +32,7 @@
 
 using namespace fovea;
 using namespace std::chrono_literals;
+using fovea::testing::errorOf;
 using fovea::testing::exact;
 using fovea::testing::TempDir;
 using fovea::testing::testTf;
@@ -235,7 +238,16 @@ TEST_P(Transport, fourViewersOfOneStreamEndWithTheSameImage) {
     EXPECT_EQ(server.stats().nodesPublished, keys.size()); // published once, resent to `late`
 
     const Image offline = offlineImage(store, schedule, fovea);
-    for (Viewer* v : {&a, &b, &c, &late}) EXPECT_EQ(maxChannelDifference(v->image(), offline), 0.0);
+    for (Viewer* v : {&a, &b, &c, &late}) {
+        EXPECT_EQ(maxChannelDifference(v->image(), offline), 0.0);
+        // Whoever set it, every viewer learns the stream's fovea from the envelopes.
+        const auto& streamFovea = v->client.streamFovea();
+        ASSERT_TRUE(streamFovea.has_value());
+        EXPECT_EQ(streamFovea->request.centre, fovea.centre);
+        EXPECT_EQ(streamFovea->request.size, fovea.size);
+        EXPECT_EQ(streamFovea->scheme, Scheme::CoarseToFine);
+        EXPECT_EQ(streamFovea->epoch, a.client.epoch());
+    }
 }
 
 TEST_P(Transport, aFoveaMovePublishesOnlyTheNodesItAdds) {
@@ -460,3 +472,178 @@ TEST_P(Transport, aRestartedServerIsRejoinedAndTheCacheKept) {
 
 INSTANTIATE_TEST_SUITE_P(Sockets, Transport, ::testing::Values("tcp", "ipc"),
                          [](const auto& p) { return p.param; });
+
+namespace {
+
+// A replay's frames, each a checksum, and its last image: the frames follow the stream's fovea
+// from the envelopes, as a viewer of a shared stream does.
+struct Replayed {
+    std::vector<uint64_t> frames;
+    Image last;
+    transport::ReplayStats stats;
+};
+Replayed replayFile(const std::string& path, transport::ReplayOptions options) {
+    transport::RecordingReader reader(path);
+    transport::NodeIngest ingest(reader.volume());
+    ProgressiveRenderer renderer(testTf(), testView(), exact());
+    uint32_t epoch = 0;
+    Replayed out;
+    out.stats = transport::replay(reader, ingest, options, [&](const auto& in, uint64_t) {
+        const auto& fovea = in.streamFovea();
+        if (fovea && fovea->epoch != epoch) {
+            epoch = fovea->epoch;
+            renderer.setFovea(in.layout(), fovea->request);
+        }
+        out.last = renderer.update(in.volume());
+        out.frames.push_back(imageChecksum(out.last));
+    });
+    return out;
+}
+
+} // namespace
+
+TEST(Recording, aRecordedStreamReplaysToBitIdenticalFramesEveryTime) {
+    TempDir dir;
+    Server server(serverOptions({"tcp://127.0.0.1:*", "tcp://127.0.0.1:*"}));
+    server.start();
+    const Store store = Store::open(smallStore().path);
+    const FoveaRequest first{{8, 8, 8}, 8}, second{{30, 26, 20}, 10};
+    const std::vector<NodeKey> w1 = foveatedNodeSet(store.layout(), first);
+    const std::vector<NodeKey> w2 = foveatedNodeSet(store.layout(), second);
+
+    // The recorder is a second viewer of the stream; a lossy link makes it record resends too.
+    Viewer steering(clientOptions(server));
+    steering.start("recorded");
+    ClientOptions options = clientOptions(server);
+    std::set<uint64_t> lost;
+    options.dropForTest = [&](const wire::NodeEnvelope& e) {
+        return e.sequence % 5 == 2 && lost.insert(e.sequence).second;
+    };
+    std::unique_ptr<transport::RecordingWriter> writer;
+    const auto t0 = Clock::now();
+    options.onMessage = [&](const wire::NodeEnvelope&, std::span<const uint8_t> envelope,
+                            std::span<const uint8_t> payload) {
+        const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t0);
+        writer->write(static_cast<uint64_t>(ns.count()), envelope, payload);
+    };
+    Viewer recorder(std::move(options));
+    recorder.client.connect();
+    const wire::Joined joined = recorder.client.join("recorded", "v7", false);
+    writer = std::make_unique<transport::RecordingWriter>(dir.file("s.fovrec"),
+                                                          recorder.client.volumeMeta(), joined);
+    steering.setFovea(first, Scheme::CoarseToFine);
+    recorder.renderer.setFovea(store.layout(), first);
+    ASSERT_TRUE(converge({&steering, &recorder}, w1));
+    steering.setFovea(second);
+    ASSERT_TRUE(converge({&steering, &recorder}, w2));
+    writer->flush();
+    ASSERT_FALSE(lost.empty());
+    EXPECT_GT(writer->messages(), recorder.client.stats().nodes); // the resends are in it
+
+    transport::ReplayOptions fast;
+    fast.frameInterval = 5ms;
+    const Replayed a = replayFile(dir.file("s.fovrec"), fast);
+    const Replayed b = replayFile(dir.file("s.fovrec"), fast);
+    ASSERT_GE(a.frames.size(), 2u);
+    EXPECT_EQ(a.frames, b.frames);
+    EXPECT_EQ(a.stats.added, recorder.client.stats().nodes);
+    EXPECT_EQ(a.stats.refused, 0u);
+    EXPECT_FALSE(a.stats.truncated);
+    // Paced as recorded, the frames are the same: they are cut on the recording's clock.
+    transport::ReplayOptions paced = fast;
+    paced.pace = transport::ReplayOptions::Pace::AsRecorded;
+    EXPECT_EQ(replayFile(dir.file("s.fovrec"), paced).frames, a.frames);
+    // Re-timed to a slow link, fewer nodes fit a frame: more frames, the same end.
+    transport::ReplayOptions slow = fast;
+    slow.bytesPerSecond = 20'000;
+    const Replayed c = replayFile(dir.file("s.fovrec"), slow);
+    EXPECT_GT(c.frames.size(), a.frames.size());
+    EXPECT_EQ(c.frames.back(), a.frames.back());
+
+    // The end is the live viewers' image of the union of both foveas, at the second fovea.
+    std::vector<NodeKey> both;
+    std::set_union(w1.begin(), w1.end(), w2.begin(), w2.end(), std::back_inserter(both));
+    EXPECT_EQ(
+        maxChannelDifference(a.last, offlineImage(store, {Scheme::RegionBased, {both}}, second)),
+        0.0);
+    recorder.renderer.setFovea(store.layout(), second);
+    EXPECT_EQ(maxChannelDifference(a.last, recorder.image()), 0.0);
+}
+
+TEST(Recording, tornCorruptAndForeignFilesAreToldApart) {
+    TempDir dir;
+    Server server(serverOptions({"tcp://127.0.0.1:*", "tcp://127.0.0.1:*"}));
+    server.start();
+    ClientOptions options = clientOptions(server);
+    std::unique_ptr<transport::RecordingWriter> writer;
+    options.onMessage = [&](const wire::NodeEnvelope&, std::span<const uint8_t> envelope,
+                            std::span<const uint8_t> payload) {
+        writer->write(writer->messages() * 1000, envelope, payload);
+    };
+    Viewer viewer(std::move(options));
+    viewer.client.connect();
+    const wire::Joined joined = viewer.client.join("torn", "v7", true);
+    viewer.renderer.setFovea(viewer.client.layout(), {{20, 18, 15}, 12});
+    const std::string path = dir.file("t.fovrec");
+    writer = std::make_unique<transport::RecordingWriter>(path, viewer.client.volumeMeta(), joined);
+    const FoveaRequest fovea{{20, 18, 15}, 12};
+    const Schedule schedule = makeSchedule(viewer.client.layout(), fovea, Scheme::RegionBased);
+    viewer.setFovea(fovea);
+    ASSERT_TRUE(converge({&viewer}, keysOf(schedule)));
+    writer->flush();
+    const uint64_t messages = writer->messages();
+    const std::string whole = fovea::testing::readFile(path);
+
+    const auto variant = [&](const std::string& bytes) {
+        const std::string p = dir.file("v.fovrec");
+        fovea::testing::writeFile(p, bytes);
+        return p;
+    };
+    // Cut anywhere past the header: the complete messages replay, the torn one is reported.
+    for (size_t cut = whole.size() - 1; cut > whole.size() / 2; cut -= whole.size() / 7) {
+        transport::RecordingReader reader(variant(whole.substr(0, cut)));
+        transport::NodeIngest ingest(reader.volume());
+        const auto stats = transport::replay(reader, ingest, {}, [](const auto&, uint64_t) {});
+        EXPECT_TRUE(stats.truncated) << cut;
+        EXPECT_LT(stats.messages, messages) << cut;
+        EXPECT_GT(stats.added, 0u) << cut;
+    }
+    // Cut in the header, or not a recording at all: an error that says so.
+    EXPECT_NE(errorOf([&] {
+                  transport::RecordingReader r(variant(whole.substr(0, 20)));
+              }).find("cut off"),
+              std::string::npos);
+    std::string foreign = whole;
+    foreign[0] = 'X';
+    EXPECT_NE(errorOf([&] {
+                  transport::RecordingReader r(variant(foreign));
+              }).find("not a Fovea recording"),
+              std::string::npos);
+    // A length past the wire's limits in the first message: corrupt, said with its offset.
+    const size_t firstMessage = whole.size() - [&] {
+        size_t rest = 0; // the messages' bytes: everything after the header
+        transport::RecordingReader r(path);
+        transport::RecordedMessage m;
+        while (r.next(m)) rest += 16 + m.envelopeBytes.size() + m.payload.size();
+        return rest;
+    }();
+    std::string corrupt = whole;
+    corrupt[firstMessage + 11] = '\x7f'; // the envelope length's top byte
+    EXPECT_NE(errorOf([&] {
+                  transport::RecordingReader r(variant(corrupt));
+                  transport::RecordedMessage m;
+                  while (r.next(m)) {
+                  }
+              }).find("message 0 at byte"),
+              std::string::npos);
+    // A flipped byte inside an envelope: that message is refused by the verifier or the
+    // payload check, the rest replay.
+    std::string flipped = whole;
+    flipped[firstMessage + 16 + 6] ^= '\x5a';
+    transport::RecordingReader reader(variant(flipped));
+    transport::NodeIngest ingest(reader.volume());
+    const auto stats = transport::replay(reader, ingest, {}, [](const auto&, uint64_t) {});
+    EXPECT_FALSE(stats.truncated);
+    EXPECT_EQ(stats.added + stats.refused + stats.duplicates, messages);
+    EXPECT_GE(stats.added, messages - 1);
+}

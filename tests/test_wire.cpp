@@ -92,6 +92,9 @@ NodeEnvelope sampleEnvelope(int level = 3) {
     e.checksum = checksum(std::vector<uint8_t>{1, 2, 3});
     e.valueMin = -5;
     e.valueMax = 900;
+    e.foveaCentre = {100, 105, 75};
+    e.foveaSize = 50;
+    e.scheme = Scheme::CoarseToFine;
     return e;
 }
 
@@ -109,6 +112,8 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     extremes.valueMin = INT32_MIN;
     extremes.valueMax = INT32_MAX;
     extremes.flags = 7;
+    extremes.foveaCentre = {kMaxAxis - 1, kMaxAxis - 1, kMaxAxis - 1};
+    extremes.foveaSize = kMaxAxis;
     extremes.stream = std::string(kMaxStringBytes, 'z');
     out.push_back(extremes);
     NodeEnvelope zeros;
@@ -183,8 +188,14 @@ TEST(Wire, everyEnvelopeRoundTripsFieldForField) {
     }
 }
 
+// Per message beside payloads of 0.1 to 10 KB; an envelope without a fovea is smaller still.
 TEST(Wire, aTypicalEnvelopeIsSmall) {
-    EXPECT_LE(encode(sampleEnvelope()).size(), 128u);
+    EXPECT_LE(encode(sampleEnvelope()).size(), 192u);
+    NodeEnvelope noFovea = sampleEnvelope();
+    noFovea.foveaCentre = {0, 0, 0};
+    noFovea.foveaSize = 0;
+    EXPECT_LT(encode(noFovea).size(), encode(sampleEnvelope()).size());
+    EXPECT_EQ(decodeEnvelope(encode(noFovea)), noFovea);
 }
 
 TEST(Wire, aBufferOfOneTypeIsRefusedAsTheOther) {
@@ -315,6 +326,12 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
     EXPECT_NE(refused([](NodeEnvelope& e) { e.coefficientCount = 0; }).find("coefficient_count"),
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) { e.valueMin = e.valueMax + 1; }).find("value_min"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.foveaSize = -1; }).find("fovea_size -1"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.foveaCentre[1] = -3; }).find("fovea 100 -3 75"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.scheme = static_cast<Scheme>(7); }).find("scheme 7"),
               std::string::npos);
 }
 

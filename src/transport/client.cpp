@@ -1,7 +1,6 @@
 #include "client.h"
 
 #include "error.h"
-#include "store.h"
 
 #include <algorithm>
 #include <fmt/core.h>
@@ -72,11 +71,11 @@ void Client::connectData(const std::string& endpoint) {
 }
 
 bool Client::holds(const NodeKey& key) const {
-    return cache_ && layout().contains(key) && held_[static_cast<size_t>(layout().indexOf(key))];
+    return ingest_ && ingest_->holds(key);
 }
 
 bool Client::holdsAll(std::span<const NodeKey> keys) const {
-    return std::all_of(keys.begin(), keys.end(), [&](const NodeKey& k) { return holds(k); });
+    return ingest_ && ingest_->holdsAll(keys);
 }
 
 void Client::send(uint32_t id, wire::Control body) {
@@ -128,26 +127,14 @@ wire::Joined Client::join(const std::string& stream, const std::string& volume, 
     if (meta == welcome_.volumes.end())
         fail("join {}: the server has no volume named {} (connect() first)", stream, volume);
     // The cache holds one volume's nodes: the same name must still mean the same volume.
-    if (cache_ && !(*meta == meta_))
+    if (ingest_ && !(*meta == meta_))
         fail("join {}: volume {} is not the volume this client holds ({})", stream, volume,
              meta_.name);
     const wire::Joined joined =
         expect<wire::Joined>(wire::JoinStream{stream, volume, create}, "join");
-    if (!cache_) {
+    if (!ingest_) {
         meta_ = *meta;
-        const Layout layout(meta_.dims, LayoutParams{meta_.k, meta_.m, meta_.maxLayer});
-        cache_ = std::make_unique<NodeCache>(layout, meta_.transform, meta_.storedType);
-        VolumeInfo info; // as makeLayeredVolume(store) fills it, so renders match
-        info.dims = meta_.dims;
-        info.spacing = meta_.spacing;
-        info.sourceType = meta_.voxelType;
-        info.storedType = meta_.storedType;
-        info.scale = meta_.scale;
-        info.offset = meta_.offset;
-        info.description = meta_.description;
-        volume_ = LayeredVolume(layout, info, static_cast<float>(meta_.valueMin),
-                                static_cast<float>(meta_.valueMax));
-        held_.assign(static_cast<size_t>(layout.nodeCount()), 0);
+        ingest_ = std::make_unique<NodeIngest>(meta_);
     }
     if (topic_ != joined.dataTopic) {
         if (!topic_.empty()) data_.set(zmq::sockopt::unsubscribe, topic_);
@@ -197,7 +184,7 @@ void Client::leave() {
 }
 
 void Client::resetSequences(uint64_t next) {
-    const size_t n = held_.size(); // a stream publishes each node at most once
+    const size_t n = static_cast<size_t>(layout().nodeCount()); // each node published once
     next = std::min<uint64_t>(next, n);
     base_ = known_ = prefix_ = next;
     seen_.assign(n, 0);
@@ -272,56 +259,37 @@ int Client::receiveData() {
             ++stats_.badMessages;
             continue;
         }
+        if (options_.onMessage && envelope->stream == stream_)
+            options_.onMessage(*envelope, bytesOf(frames[1]), bytesOf(frames[2]));
         added += accept(*envelope, bytesOf(frames[2]));
     }
     return added;
 }
 
 int Client::accept(const wire::NodeEnvelope& e, std::span<const uint8_t> payload) {
-    if (!cache_) { // not joined: nothing can be ours
-        ++stats_.badMessages;
-        return 0;
-    }
-    const Layout& layout = this->layout();
-    if (e.stream != stream_ || !layout.contains(e.key) ||
-        e.coefficientCount != layout.coefficientsIn(e.key) || e.sequence >= seen_.size() ||
-        !wire::payloadMatches(e, payload)) {
-        ++stats_.badMessages;
+    if (!ingest_ || e.stream != stream_ || e.sequence >= seen_.size()) {
+        ++stats_.badMessages; // not joined, or not of our stream's sequence space
         return 0;
     }
     if (options_.dropForTest && options_.dropForTest(e)) {
         ++stats_.droppedForTest;
         return 0;
     }
-    const size_t index = static_cast<size_t>(layout.indexOf(e.key));
-    if (held_[index]) { // a resend, a snapshot, or an older epoch's node
+    switch (ingest_->accept(e, payload)) {
+    case NodeIngest::Result::Refused:
+        // Neither held nor seen: the real node under this sequence may still come, or be asked.
+        ++stats_.badMessages;
+        return 0;
+    case NodeIngest::Result::Duplicate:
         ++stats_.duplicates;
         lastData_ = Clock::now();
         markSeen(e.sequence);
         return 0;
-    }
-    const size_t n = static_cast<size_t>(layout.coefficientsIn(e.key));
-    std::vector<int64_t> coefficients(n);
-    const IndexEntry entry{0, e.payloadSize, e.codec, e.flags, e.checksum, e.valueMin, e.valueMax};
-    try {
-        // The store's own width and decoder (Store::decode), widened as insertFromStore does.
-        if (meta_.coefficientBits == 32) {
-            std::vector<int32_t> c32(n);
-            decodeNodeCode(layout, e.key, entry, payload, std::span<int32_t>(c32), meta_.name);
-            std::copy(c32.begin(), c32.end(), coefficients.begin());
-        } else {
-            decodeNodeCode(layout, e.key, entry, payload, std::span<int64_t>(coefficients),
-                           meta_.name);
-        }
-    } catch (const Error&) {
-        // Neither held nor seen: the real node under this sequence may still come, or be asked.
-        ++stats_.badMessages;
-        return 0;
+    case NodeIngest::Result::Added:
+        break;
     }
     lastData_ = Clock::now();
     markSeen(e.sequence);
-    cache_->insert(e.key, coefficients, &volume_);
-    held_[index] = 1;
     ++stats_.nodes;
     stats_.bytes += payload.size();
     return 1;

@@ -1,7 +1,6 @@
 #pragma once
 
-#include "layered_volume.h"
-#include "node_cache.h"
+#include "node_ingest.h"
 #include "schedule.h"
 #include "wire.h"
 
@@ -30,6 +29,11 @@ struct ClientOptions {
     // Test hook: a verified data message for which this answers true is dropped on arrival, as
     // a lossy link would, so the tests can see gaps repaired.
     std::function<bool(const wire::NodeEnvelope&)> dropForTest;
+    // Called with every verified message of the joined stream's topic as it arrives (before it
+    // is decoded: resends and duplicates too), with its raw envelope and payload: a recorder.
+    std::function<void(const wire::NodeEnvelope&, std::span<const uint8_t> envelope,
+                       std::span<const uint8_t> payload)>
+        onMessage;
 };
 
 struct ClientStats {
@@ -78,10 +82,15 @@ public:
 
     const wire::Welcome& welcome() const { return welcome_; }
     const wire::VolumeMeta& volumeMeta() const { return meta_; }
-    const Layout& layout() const { return cache_->layout(); }
-    const NodeCache& cache() const { return *cache_; }
+    const Layout& layout() const { return ingest_->layout(); }
+    const NodeCache& cache() const { return ingest_->cache(); }
     // The held volume: one object for the client's life, for ProgressiveRenderer::update.
-    const LayeredVolume& volume() const { return volume_; }
+    const LayeredVolume& volume() const { return ingest_->volume(); }
+    // The fovea the stream's newest nodes were scheduled for, whichever viewer set it.
+    const std::optional<NodeIngest::StreamFovea>& streamFovea() const {
+        return ingest_->streamFovea();
+    }
+    const std::string& stream() const { return stream_; }
     bool holds(const NodeKey& key) const;
     bool holdsAll(std::span<const NodeKey> keys) const;
     uint32_t epoch() const { return epoch_; }
@@ -117,9 +126,7 @@ private:
     std::string stream_, topic_;
     std::optional<wire::SetFovea> fovea_; // the last one set, to set again after a restart
     uint32_t epoch_ = 0;
-    std::unique_ptr<NodeCache> cache_;
-    LayeredVolume volume_;
-    std::vector<uint8_t> held_; // by node index: decoded (or refused as undecodable)
+    std::unique_ptr<NodeIngest> ingest_; // made at the first join
 
     // Sequences of the current sequence space (a restarted server starts a new one).
     uint64_t base_ = 0;   // the first this client wants

@@ -15,7 +15,10 @@ transport_sources = files(
   'wire.cpp',
   'pacing.cpp',
   'server.cpp',
+  'node_ingest.cpp',
   'client.cpp',
+  'recording.cpp',
+  'replay.cpp',
 )
 
 transport_lib = static_library('fovea_transport', transport_sources, schema_headers,

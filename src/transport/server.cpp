@@ -82,9 +82,10 @@ struct Server::Stream {
     std::string name;
     size_t volume = 0;
     uint32_t epoch = 0;
-    std::vector<Sent> sent;         // by sequence: what went out, to send it again alike
-    std::vector<uint8_t> published; // by node index
-    std::deque<Fresh> fresh;        // the current schedule's nodes not yet published
+    std::vector<wire::SetFovea> foveas; // by epoch - 1: what each epoch's nodes were sent for
+    std::vector<Sent> sent;             // by sequence: what went out, to send it again alike
+    std::vector<uint8_t> published;     // by node index
+    std::deque<Fresh> fresh;            // the current schedule's nodes not yet published
     std::deque<uint64_t> resends;
     std::vector<uint8_t> resendQueued; // by sequence, so repeated requests queue a node once
     bool busy() const { return !fresh.empty() || !resends.empty(); }
@@ -296,6 +297,8 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         }
         // The rest of the old schedule is dropped unsent: what the new one needs is in it again.
         ++s->epoch;
+        s->foveas.push_back(*set);
+        s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
         s->fresh.clear();
         // The transfer function is not used to cull yet: the whole schedule goes out.
         const Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
@@ -397,6 +400,10 @@ void Server::publish(Stream& stream, uint64_t sequence) {
     e.checksum = entry.checksum;
     e.valueMin = entry.valueMin;
     e.valueMax = entry.valueMax;
+    const wire::SetFovea& fovea = stream.foveas[sent.epoch - 1];
+    e.foveaCentre = fovea.centre;
+    e.foveaSize = fovea.size;
+    e.scheme = fovea.scheme;
     const std::span<const uint8_t> envelope = envelopes_.write(e);
     const std::span<const uint8_t> code = store.code(sent.node);
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);

@@ -330,6 +330,14 @@ bool check(const Refuse& refuse, const NodeEnvelope& e) {
                       e.coefficientCount, e.key.level, e.key.level == kAverageLevel ? "" : "7*");
     if (e.valueMin > e.valueMax)
         return refuse("value_min {} above value_max {}", e.valueMin, e.valueMax);
+    if (e.foveaSize == 0) return true; // no fovea given: the rest is not read
+    for (int a = 0; a < 3; ++a)
+        if (e.foveaCentre[a] < 0 || e.foveaCentre[a] >= kMaxAxis)
+            return refuse("fovea {} {} {}: each must be 0 to {}", e.foveaCentre[0],
+                          e.foveaCentre[1], e.foveaCentre[2], kMaxAxis - 1);
+    if (e.foveaSize < 0 || e.foveaSize > kMaxAxis)
+        return refuse("fovea_size {}: must be 0 to {}", e.foveaSize, kMaxAxis);
+    if (!known(e.scheme)) return refuse("scheme {} unknown", static_cast<int>(e.scheme));
     return true;
 }
 
@@ -525,6 +533,9 @@ void read(const fb::NodeEnvelope& in, NodeEnvelope& out) {
     out.checksum = in.checksum();
     out.valueMin = in.value_min();
     out.valueMax = in.value_max();
+    out.foveaCentre = {in.fovea_x(), in.fovea_y(), in.fovea_z()};
+    out.foveaSize = in.fovea_size();
+    out.scheme = static_cast<Scheme>(in.scheme());
 }
 
 // ---- structs -> FlatBuffers ----
@@ -690,6 +701,10 @@ void write(Builder& b, const NodeEnvelope& e) {
     // Widest first, as flatc's own Create functions do, so no padding goes between fields.
     t.add_sequence(e.sequence);
     t.add_checksum(e.checksum);
+    t.add_fovea_x(e.foveaCentre[0]);
+    t.add_fovea_y(e.foveaCentre[1]);
+    t.add_fovea_z(e.foveaCentre[2]);
+    t.add_fovea_size(e.foveaSize);
     t.add_stream(stream);
     t.add_epoch(e.epoch);
     t.add_x(e.key.x);
@@ -703,6 +718,7 @@ void write(Builder& b, const NodeEnvelope& e) {
     t.add_level(static_cast<int8_t>(e.key.level));
     t.add_codec(static_cast<uint8_t>(e.codec));
     t.add_flags(e.flags);
+    t.add_scheme(static_cast<uint8_t>(e.scheme));
     // Size-prefixed: the verifier then insists the prefix equals the frame's length, so a
     // truncated or padded frame is refused rather than read as a shorter message.
     b.FinishSizePrefixed(t.Finish(), fb::NodeEnvelopeIdentifier());

@@ -187,6 +187,10 @@ struct NodeEnvelope {
     uint64_t checksum = 0; // xxh3-64 of the payload
     int32_t valueMin = 0;
     int32_t valueMax = 0;
+    // The fovea its epoch was scheduled for; size 0 when the sender gave none.
+    Dims foveaCentre{0, 0, 0};
+    int64_t foveaSize = 0;
+    Scheme scheme = Scheme::RegionBased;
     bool operator==(const NodeEnvelope&) const = default;
 };
 
