@@ -42,6 +42,11 @@ test_transport = executable('test_transport', 'test_transport.cpp', 'test_util.c
 test('transport', test_transport, env : test_env, timeout : 600, protocol : 'gtest',
   suite : 'transport')
 
+# The viewer's session and SDL window (SDL's dummy video driver: no display needed).
+test_viewer = executable('test_viewer', 'test_viewer.cpp', 'test_util.cpp',
+  dependencies : [viewer_dep, gtest_dep])
+test('viewer', test_viewer, env : test_env, timeout : 600, protocol : 'gtest', suite : 'transport')
+
 subdir('fuzz')
 
 if benchmark_dep.found()

@@ -37,6 +37,30 @@ std::array<int64_t, 3> parseTriple(std::string_view text, std::string_view what)
     return out;
 }
 
+std::pair<int, int> parseImageSize(const std::string& text) {
+    int w = 0, h = 0;
+    char x = 0, extra = 0;
+    if (std::sscanf(text.c_str(), "%d %c %d %c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
+        fail("--image {}: expected WIDTHxHEIGHT, as in 512x512", text);
+    return {w, h};
+}
+
+std::string dataEndpointFor(const std::string& control) {
+    const size_t colon = control.rfind(':');
+    if (control.rfind("tcp://", 0) != 0 || colon == std::string::npos || colon < 6)
+        fail("{}: give the data endpoint with --data (only a tcp://HOST:PORT control endpoint "
+             "implies one, at PORT + 1)",
+             control);
+    int port = 0;
+    try {
+        port = std::stoi(control.substr(colon + 1));
+    } catch (const std::logic_error&) {
+        fail("{}: no port number after the host", control);
+    }
+    if (port < 1 || port >= 65535) fail("{}: port {} out of range", control, port);
+    return fmt::format("{}:{}", control.substr(0, colon), port + 1);
+}
+
 std::string humanBytes(uint64_t bytes) {
     const char* units[] = {"B", "KiB", "MiB", "GiB", "TiB"};
     double value = static_cast<double>(bytes);

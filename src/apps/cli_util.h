@@ -12,6 +12,11 @@ namespace fovea::apps {
 std::array<int64_t, 3> parseTriple(std::string_view text, std::string_view what);
 // "30,20" -> {30, 20} (a view's yaw and pitch in degrees); throws Error naming `what` otherwise.
 std::pair<double, double> parseAngles(std::string_view text, std::string_view what);
+// "512x384" -> {512, 384} (an --image option); throws Error otherwise.
+std::pair<int, int> parseImageSize(const std::string& text);
+// The data endpoint of a server whose control endpoint is tcp://HOST:PORT, as `fovea serve`
+// binds them by default: tcp://HOST:PORT+1. Throws Error for any other form (give --data).
+std::string dataEndpointFor(const std::string& control);
 // 1536 -> "1.50 KiB"
 std::string humanBytes(uint64_t bytes);
 // Peak resident memory of this process so far, in bytes (getrusage).

@@ -47,14 +47,6 @@ bool isStoreFile(const std::string& path) {
     return in.read(magic, sizeof magic) && std::memcmp(magic, kStoreMagic, sizeof magic) == 0;
 }
 
-std::pair<int, int> parseSize(const std::string& text) {
-    int w = 0, h = 0;
-    char x = 0, extra = 0;
-    if (std::sscanf(text.c_str(), "%d %c %d %c", &w, &x, &h, &extra) != 3 || (x != 'x' && x != 'X'))
-        fail("--image {}: expected WIDTHxHEIGHT, as in 512x512", text);
-    return {w, h};
-}
-
 double secondsSince(std::chrono::steady_clock::time_point t0) {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -62,7 +54,7 @@ double secondsSince(std::chrono::steady_clock::time_point t0) {
 int runRender(const RenderArgs& args) {
     View view;
     std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
-    std::tie(view.width, view.height) = parseSize(args.image);
+    std::tie(view.width, view.height) = parseImageSize(args.image);
     view.zoom = args.zoom;
     validateView(view);
     TransferFunction tf = loadTransferFunction(args.tf);

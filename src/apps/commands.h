@@ -21,5 +21,8 @@ Command addPhantomCommand(CLI::App& fovea);
 Command addRenderCommand(CLI::App& fovea);
 Command addBenchCommand(CLI::App& fovea);
 Command addServeCommand(CLI::App& fovea);
+Command addViewCommand(CLI::App& fovea);
+Command addRecordCommand(CLI::App& fovea);
+Command addReplayCommand(CLI::App& fovea);
 
 } // namespace fovea::apps

@@ -29,7 +29,8 @@ int main(int argc, char** argv) {
         fovea::apps::addPlanCommand(app),     fovea::apps::addExportCommand(app),
         fovea::apps::addValidateCommand(app), fovea::apps::addPhantomCommand(app),
         fovea::apps::addRenderCommand(app),   fovea::apps::addBenchCommand(app),
-        fovea::apps::addServeCommand(app),
+        fovea::apps::addServeCommand(app),    fovea::apps::addViewCommand(app),
+        fovea::apps::addRecordCommand(app),   fovea::apps::addReplayCommand(app),
     };
     try {
         app.parse(argc, argv);

@@ -1,0 +1,120 @@
+#pragma once
+
+#include "client.h"
+#include "progressive.h"
+#include "schedule.h"
+#include "transfer_function.h"
+#include "view.h"
+
+#include <chrono>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace fovea::apps {
+
+struct ViewSessionOptions {
+    transport::ClientOptions client;
+    std::string stream = "default";
+    std::string volume; // empty: the server's first
+    // Where the session starts; none: follow the stream's fovea if it has one, else the volume's
+    // centre at size 50.
+    std::optional<FoveaRequest> fovea;
+    Scheme scheme = Scheme::RegionBased;
+    View view;
+    TransferFunction tf;
+    RenderOptions render;
+    // At most one SetFovea per interval: a mouse sends hundreds of moves a second, and each one
+    // starts a new epoch on the server. The latest move waits and goes out when the time comes.
+    std::chrono::milliseconds foveaInterval{100};
+};
+
+// What the overlay shows.
+struct ViewStatus {
+    FoveaRequest fovea;
+    Scheme scheme = Scheme::RegionBased;
+    uint32_t epoch = 0;
+    int maxLayer = 0;
+    double foveaFullResolution = 0; // of the fovea's cells, those held at layer L
+    // Per shell i (0 outermost .. L the fovea): the coarsest and finest layer held, -1 if none.
+    std::vector<std::pair<int, int>> shellLayers;
+    uint64_t nodes = 0, bytes = 0;
+    double frameMs = 0;
+    uint64_t frames = 0;
+};
+
+// One viewer's session, without a window: a Client on a stream, a progressive renderer that
+// follows the stream's fovea (whoever sets it), rate-limited fovea requests, and the figures a
+// user and a benchmark want (time to first image and to the full-resolution fovea per request).
+// The SDL window and the headless loop of `fovea view` are thin layers over it.
+class ViewSession {
+public:
+    explicit ViewSession(ViewSessionOptions options);
+
+    // Hello, join (creating the stream), and the first fovea. Throws Error.
+    void start();
+
+    void moveFovea(const std::array<int64_t, 3>& centre); // clamped into the volume
+    void resizeFovea(int64_t size);                       // at least 1
+    void setScheme(Scheme scheme);
+    // The point under an image pixel at the depth of the current fovea (orthographic views).
+    std::array<int64_t, 3> voxelAtPixel(double px, double py) const;
+    void setView(const View& view);
+    void setTransferFunction(const TransferFunction& tf);
+
+    // Receives for up to `timeout`, sends a waiting fovea request when its time has come, and
+    // re-renders when nodes came or the view changed. True when a new frame was rendered.
+    bool step(std::chrono::milliseconds timeout);
+
+    const Image& image() const { return renderer_.image(); }
+    uint64_t frames() const { return frames_; }
+    // The current fovea's whole schedule is held and no request waits to go out.
+    bool complete() const;
+    ViewStatus status() const;
+    const transport::Client& client() const { return client_; }
+    const View& view() const { return options_.view; }
+    const TransferFunction& transferFunction() const { return options_.tf; }
+    Scheme scheme() const { return wanted_.scheme; }
+    FoveaRequest fovea() const { return wanted_.request; }
+    // frames, nodes, bytes, per fovea request its times, the last frame's checksum.
+    nlohmann::json summary() const;
+
+private:
+    using Clock = std::chrono::steady_clock;
+    struct Wanted {
+        FoveaRequest request;
+        Scheme scheme = Scheme::RegionBased;
+    };
+    // One fovea as sent, with the node sets whose arrival marks its milestones.
+    struct Request {
+        Wanted wanted;
+        uint32_t epoch = 0;
+        uint64_t scheduled = 0;
+        Clock::time_point sent;
+        uint64_t bytesAtStart = 0;
+        std::vector<NodeKey> firstImage, fullResolution, all;
+        std::optional<double> firstImageMs, fullResolutionMs, completeMs;
+        uint64_t bytes = 0; // received until complete
+    };
+    void sendFovea();
+    void follow(); // the renderer's shells follow the stream's newest fovea
+    void noteMilestones();
+    const Layout& layout() const { return client_.layout(); }
+
+    ViewSessionOptions options_;
+    transport::Client client_;
+    ProgressiveRenderer renderer_;
+    Wanted wanted_;
+    bool pending_ = false; // wanted_ differs from what was sent last
+    Clock::time_point lastSent_{};
+    std::vector<Request> requests_;
+    uint32_t renderedEpoch_ = 0;
+    std::optional<FoveaRequest> shells_; // the fovea the renderer's shells are for
+    bool dirty_ = true;                  // re-render at the next step
+    uint64_t frames_ = 0;
+    double frameMs_ = 0, frameMsSum_ = 0, frameMsMax_ = 0;
+    Clock::time_point started_;
+};
+
+} // namespace fovea::apps

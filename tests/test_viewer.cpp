@@ -1,0 +1,237 @@
+// The viewer's parts without a person at the mouse: scripts, the session over real sockets
+// (following a shared stream's fovea, the rate limit, the overlay's figures) and the SDL window
+// through SDL's dummy video driver.
+#include "error.h"
+#include "foveated_render.h"
+#include "metrics.h"
+#include "prep.h"
+#include "render_test_util.h"
+#include "sdl_window.h"
+#include "server.h"
+#include "store.h"
+#include "test_util.h"
+#include "view_script.h"
+#include "view_session.h"
+
+#include <chrono>
+#include <gtest/gtest.h>
+
+using namespace fovea;
+using namespace fovea::apps;
+using namespace std::chrono_literals;
+using fovea::testing::errorOf;
+using fovea::testing::TempDir;
+
+namespace {
+
+struct Fixture {
+    TempDir dir;
+    std::string store = dir.file("v.fvs");
+    std::unique_ptr<transport::Server> server;
+    Fixture() {
+        MemorySource source(fovea::testing::seededVolume({40, 36, 30}, VoxelType::U8, 11));
+        prepareStore(source, store, PrepOptions{});
+        transport::ServerOptions o;
+        o.stores = {store};
+        o.control = o.data = "tcp://127.0.0.1:*";
+        o.log = [](std::string_view) {};
+        server = std::make_unique<transport::Server>(std::move(o));
+        server->start();
+    }
+    ViewSessionOptions session(const std::string& stream) const {
+        ViewSessionOptions o;
+        o.client.control = server->controlEndpoint();
+        o.client.data = server->dataEndpoint();
+        o.client.requestTimeout = 2000ms;
+        o.client.probeInterval = 40ms;
+        o.stream = stream;
+        o.view = fovea::testing::makeView(30, -20, 48, 40);
+        o.tf = fovea::testing::testTf();
+        o.render = fovea::testing::exact();
+        return o;
+    }
+};
+
+Fixture& fixture() {
+    static Fixture f; // one store and server for the suite: preparing is slow under sanitizers
+    return f;
+}
+
+bool runUntil(std::vector<ViewSession*> sessions, const std::function<bool()>& done,
+              std::chrono::milliseconds limit = 8000ms) {
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < deadline) {
+        for (ViewSession* s : sessions) s->step(10ms);
+        if (done()) return true;
+    }
+    return false;
+}
+
+} // namespace
+
+TEST(ViewScript, parsesEveryCommandAndNamesTheLineOfAMistake) {
+    const auto steps = parseScript("# a path\n"
+                                   "0 fovea 10,20,30\n"
+                                   "0 size 12   # smaller\n"
+                                   "\n"
+                                   "150 scheme coarse-to-fine\n"
+                                   "200 view 30,-20\n"
+                                   "250 tf mri-skin\n",
+                                   "path.txt");
+    ASSERT_EQ(steps.size(), 5u);
+    EXPECT_EQ(steps[0].centre, (std::array<int64_t, 3>{10, 20, 30}));
+    EXPECT_EQ(steps[1].size, 12);
+    EXPECT_EQ(steps[2].at, 150ms);
+    EXPECT_EQ(steps[2].scheme, Scheme::CoarseToFine);
+    EXPECT_EQ(steps[3].view, (std::pair<double, double>{30, -20}));
+    EXPECT_EQ(steps[4].tf, "mri-skin");
+
+    const auto error = [](const std::string& text) {
+        return errorOf([&] { parseScript(text, "s"); });
+    };
+    EXPECT_NE(error("0 fovea 1,2,3\n5 jump 3\n").find("s:2: unknown command 'jump'"),
+              std::string::npos);
+    EXPECT_NE(error("100 size 3\n50 size 4\n").find("s:2: time 50 ms comes before"),
+              std::string::npos);
+    EXPECT_NE(error("0 fovea 1,2\n").find("s:1:"), std::string::npos);
+    EXPECT_NE(error("0 size x\n").find("s:1: size 'x'"), std::string::npos);
+    EXPECT_NE(error("0 size 0\n").find("at least 1"), std::string::npos);
+    EXPECT_NE(error("-5 size 3\n").find("time '-5'"), std::string::npos);
+    EXPECT_NE(error("0 size 3 4\n").find("unexpected '4'"), std::string::npos);
+    EXPECT_NE(error("0 scheme fastest\n").find("scheme fastest"), std::string::npos);
+    EXPECT_NE(errorOf([] { loadScript("/nonexistent/path.txt"); }).find("cannot open"),
+              std::string::npos);
+}
+
+TEST(SdlWindow, theDummyDriversWindowShowsExactlyTheFrame) {
+    SdlWindow window("test", 48, 40, "dummy");
+    EXPECT_EQ(window.driver(), "dummy");
+    Image image(48, 40);
+    for (int y = 0; y < 40; ++y)
+        for (int x = 0; x < 48; ++x) {
+            const float a = static_cast<float>(x) / 47.0f;
+            image.at(x, y) = Rgba{a * 0.8f, a * static_cast<float>(y) / 39.0f, 0.2f * a, a};
+        }
+    window.present(image, {});
+    EXPECT_EQ(window.readPixels(), toRgb8(image));
+    // The overlay draws over the top-left corner only (when the font is installed).
+    window.present(image, {"fovea 1,2,3"});
+    const std::vector<uint8_t> withText = window.readPixels();
+    const std::vector<uint8_t> plain = toRgb8(image);
+    if (window.hasFont()) {
+        EXPECT_NE(withText, plain);
+        for (int y = 30; y < 40; ++y)
+            for (int x = 0; x < 48 * 3; ++x)
+                EXPECT_EQ(withText[static_cast<size_t>(y * 48 * 3 + x)],
+                          plain[static_cast<size_t>(y * 48 * 3 + x)]);
+    }
+    EXPECT_FALSE(window.poll().quit);
+}
+
+TEST(ViewSession, convergesToTheOfflineImageAndReportsItsMilestones) {
+    Fixture& f = fixture();
+    ViewSessionOptions o = f.session("converge");
+    const FoveaRequest fovea{{12, 20, 14}, 10};
+    o.fovea = fovea;
+    ViewSession session(o);
+    session.start();
+    ASSERT_TRUE(runUntil({&session}, [&] { return session.complete(); }));
+    const Store store = Store::open(f.store);
+    const Schedule schedule = makeSchedule(store.layout(), fovea, Scheme::RegionBased);
+    Image offline;
+    renderSchedule(store, schedule, fovea, o.tf, o.view, o.render, -1,
+                   [&](const IterationReport&, const Image& image) { offline = image; });
+    EXPECT_EQ(maxChannelDifference(session.image(), offline), 0.0);
+
+    const ViewStatus s = session.status();
+    EXPECT_EQ(s.foveaFullResolution, 1.0);
+    ASSERT_EQ(s.shellLayers.size(), static_cast<size_t>(store.layout().maxLayer() + 1));
+    EXPECT_EQ(s.shellLayers.back(), (std::pair<int, int>{s.maxLayer, s.maxLayer}));
+    const nlohmann::json summary = session.summary();
+    ASSERT_EQ(summary["requests"].size(), 1u);
+    const auto& r = summary["requests"][0];
+    EXPECT_LE(r["first_image_ms"].get<double>(), r["complete_ms"].get<double>());
+    EXPECT_LE(r["full_res_fovea_ms"].get<double>(), r["complete_ms"].get<double>());
+    EXPECT_EQ(summary["last_frame_hash"], fmt::format("{:016x}", imageChecksum(offline)));
+}
+
+TEST(ViewSession, aSecondViewerFollowsTheFoveaTheFirstSets) {
+    Fixture& f = fixture();
+    ViewSessionOptions o = f.session("shared");
+    o.fovea = FoveaRequest{{8, 8, 8}, 8};
+    ViewSession steering(o);
+    steering.start();
+    ViewSession watching(f.session("shared")); // no fovea of its own
+    watching.start();
+    ASSERT_TRUE(runUntil({&steering, &watching},
+                         [&] { return steering.complete() && watching.complete(); }));
+    EXPECT_EQ(watching.fovea().centre, (std::array<int64_t, 3>{8, 8, 8}));
+
+    steering.moveFovea({30, 25, 20});
+    steering.setScheme(Scheme::CoarseToFine);
+    ASSERT_TRUE(runUntil({&steering, &watching}, [&] {
+        return steering.complete() && watching.complete() &&
+               watching.fovea().centre == std::array<int64_t, 3>{30, 25, 20};
+    }));
+    EXPECT_EQ(watching.scheme(), Scheme::CoarseToFine);
+    EXPECT_EQ(watching.status().foveaFullResolution, 1.0);
+    EXPECT_EQ(maxChannelDifference(watching.image(), steering.image()), 0.0);
+}
+
+TEST(ViewSession, aMouseStormIsRateLimitedToOneRequestPerInterval) {
+    Fixture& f = fixture();
+    ViewSessionOptions o = f.session("storm");
+    o.fovea = FoveaRequest{{20, 18, 15}, 6};
+    o.foveaInterval = 200ms;
+    ViewSession session(o);
+    session.start();
+    const uint32_t first = session.client().epoch();
+    // 60 moves within about 0.3 s: two intervals, so at most two more requests.
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < 60; ++i) {
+        session.moveFovea({5 + i % 30, 18, 15});
+        session.step(5ms);
+    }
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const uint32_t sent = session.client().epoch() - first;
+    EXPECT_GE(sent, 1u);
+    EXPECT_LE(sent, static_cast<uint32_t>(seconds / 0.2) + 1) << seconds << " s";
+    // The last move is not lost: it goes out once its interval has passed.
+    ASSERT_TRUE(runUntil({&session}, [&] { return session.complete(); }));
+    EXPECT_EQ(session.fovea().centre, (std::array<int64_t, 3>{5 + 59 % 30, 18, 15}));
+    EXPECT_EQ(session.summary()["requests"].back()["fovea"][0], 5 + 59 % 30);
+}
+
+TEST(ViewSession, theMouseMovesTheFoveaInThePlaneFacingTheViewer) {
+    Fixture& f = fixture();
+    ViewSessionOptions o = f.session("mouse");
+    o.fovea = FoveaRequest{{20, 18, 15}, 6};
+    o.view = fovea::testing::makeView(0, 0, 80, 80);
+    ViewSession session(o);
+    session.start();
+    const Camera cam = makeCamera(o.view, {40, 36, 30}, {1, 1, 1});
+    const auto centre = projectToImage(cam, {20, 18, 15});
+    // At yaw 0 the image's axes are x and y: the depth (z) stays where the fovea is.
+    const auto v = session.voxelAtPixel(centre[0] + 10, centre[1]);
+    EXPECT_EQ(v[1], 18);
+    EXPECT_EQ(v[2], 15);
+    EXPECT_GT(v[0], 20);
+    // Any view: the voxel found projects back under the mouse (within rounding to a voxel).
+    View oblique = fovea::testing::makeView(35, 25, 80, 80);
+    session.setView(oblique);
+    const Camera cam2 = makeCamera(oblique, {40, 36, 30}, {1, 1, 1});
+    const auto under = session.voxelAtPixel(45.5, 37.5);
+    const auto back =
+        projectToImage(cam2, {static_cast<double>(under[0]), static_cast<double>(under[1]),
+                              static_cast<double>(under[2])});
+    EXPECT_NEAR(back[0], 45.5, 1.5 / cam2.pixelMm);
+    EXPECT_NEAR(back[1], 37.5, 1.5 / cam2.pixelMm);
+    // Far outside the image: clamped into the volume.
+    const auto clamped = session.voxelAtPixel(-1000, 5000);
+    const Dims dims{40, 36, 30};
+    for (int a = 0; a < 3; ++a) {
+        EXPECT_GE(clamped[a], 0);
+        EXPECT_LT(clamped[a], dims[a]);
+    }
+}
