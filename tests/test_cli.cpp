@@ -1,12 +1,17 @@
 // The fovea command end to end: real files, the real binary, its exit codes and messages.
 #include "test_util.h"
 
+#include <arpa/inet.h>
 #include <array>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
 #include <nlohmann/json.hpp>
+#include <sys/socket.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 using fovea::testing::TempDir;
 
@@ -35,8 +40,8 @@ CommandResult runFovea(const std::string& args) {
 } // namespace
 
 TEST(Cli, everyCommandHasHelp) {
-    for (const char* command : {"", "prep", "info", "plan", "export", "validate", "phantom", "render",
-                                "bench render"}) {
+    for (const char* command : {"", "prep", "info", "plan", "export", "validate", "phantom",
+                                "render", "bench render", "serve", "view", "record", "replay"}) {
         const CommandResult run = runFovea(std::string(command) + " --help");
         EXPECT_EQ(run.status, 0) << command;
         EXPECT_NE(run.out.find("Usage"), std::string::npos) << command;
@@ -162,12 +167,121 @@ TEST(Cli, benchRenderWritesOneRowPerIterationOfEachScheme) {
     const std::string store = dir.file("ml.fvs");
     ASSERT_EQ(runFovea("prep marschner-lobb:48x40x36:u8 " + store + " --quiet").status, 0);
     const std::string csv = dir.file("acc.csv");
-    const CommandResult run = runFovea("bench render " + store +
-                                       " --fovea 20,20,18 --fovea-size 8 --size 48 --repeats 1 " +
-                                       "--csv " + csv);
+    const CommandResult run =
+        runFovea("bench render " + store +
+                 " --fovea 20,20,18 --fovea-size 8 --size 48 --repeats 1 " + "--csv " + csv);
     ASSERT_EQ(run.status, 0) << run.out;
     const std::string text = fovea::testing::readFile(csv);
     EXPECT_EQ(text.rfind("scheme,iteration,", 0), 0u);
     EXPECT_NE(text.find("\nregion-based,1,"), std::string::npos);
     EXPECT_NE(text.find("\ncoarse-to-fine,1,"), std::string::npos);
+}
+
+namespace {
+
+// A loopback port nothing listens on now (bound and released: a race we accept in a test).
+// The n-th frame a viewer or a replay writes into `dir`.
+std::string framePath(const std::string& dir, uint64_t n) {
+    char name[32];
+    std::snprintf(name, sizeof name, "/frame-%06llu.png", static_cast<unsigned long long>(n));
+    return dir + name;
+}
+
+int freePort() {
+    const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = 0;
+    socklen_t n = sizeof a;
+    if (::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+        ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n) != 0)
+        ADD_FAILURE() << "no free port";
+    ::close(s);
+    return ntohs(a.sin_port);
+}
+
+} // namespace
+
+// The main job's shape: a server, a recorder, and a headless viewer with a scripted fovea path;
+// then the recording replayed twice gives the same frames.
+TEST(Cli, serveViewRecordReplayEndToEnd) {
+    TempDir dir;
+    const std::string store = dir.file("ml.fvs");
+    ASSERT_EQ(runFovea("prep marschner-lobb:48x40x36:u8 " + store + " --quiet").status, 0);
+    fovea::testing::writeFile(dir.file("path.txt"), "0 fovea 20,20,18\n"
+                                                    "0 size 8\n"
+                                                    "300 fovea 30,22,18\n"
+                                                    "600 scheme coarse-to-fine\n"
+                                                    "600 fovea 12,12,12\n");
+    const int port = freePort();
+    const std::string control = "tcp://127.0.0.1:" + std::to_string(port);
+    const std::string bin = std::getenv("FOVEA_BIN") ? std::getenv("FOVEA_BIN") : "fovea";
+    const std::string script =
+        "cd " + dir.path().string() + "; F=" + bin + "; $F serve ml.fvs --control " + control +
+        " --data tcp://127.0.0.1:" + std::to_string(port + 1) +
+        " > serve.log 2>&1 & S=$!; sleep 0.5; " + bin + " record " + control +
+        " --stream t --out r.fovrec --idle 1.5 --seconds 20 > record.json 2>&1 & R=$!; sleep "
+        "0.3; " +
+        bin + " view " + control +
+        " --stream t --headless --frames frames --script path.txt --image 48x40 --seconds 30 " +
+        "> view.json 2> view.err; V=$?; wait $R; kill $S; wait $S; exit $V";
+    FILE* pipe = ::popen(("sh -c '" + script + "' 2>&1").c_str(), "r");
+    std::array<char, 4096> buffer;
+    std::string out;
+    for (size_t n; (n = std::fread(buffer.data(), 1, buffer.size(), pipe)) > 0;)
+        out.append(buffer.data(), n);
+    ASSERT_EQ(::pclose(pipe), 0) << out << fovea::testing::readFile(dir.file("view.err"));
+
+    const auto view = nlohmann::json::parse(fovea::testing::readFile(dir.file("view.json")));
+    EXPECT_TRUE(view["complete"].get<bool>());
+    EXPECT_EQ(view["video_driver"], "dummy");
+    ASSERT_EQ(view["requests"].size(), 3u) << view.dump(2);
+    EXPECT_EQ(view["requests"][2]["scheme"], "coarse-to-fine");
+    EXPECT_FALSE(view["time_to_full_res_fovea_ms"].is_null());
+    const uint64_t frames = view["frames"].get<uint64_t>();
+    ASSERT_GE(frames, 3u);
+    EXPECT_TRUE(std::filesystem::exists(framePath(dir.file("frames"), frames)));
+    const auto record = nlohmann::json::parse(fovea::testing::readFile(dir.file("record.json")));
+    EXPECT_EQ(record["nodes"], view["nodes"]);
+
+    const std::string replay = "replay " + dir.file("r.fovrec") + " --image 48x40 --frame-ms 20";
+    const CommandResult a = runFovea(replay), b = runFovea(replay + " --frames " + dir.file("rf"));
+    ASSERT_EQ(a.status, 0) << a.out;
+    ASSERT_EQ(b.status, 0) << b.out;
+    const auto ja = nlohmann::json::parse(a.out), jb = nlohmann::json::parse(b.out);
+    EXPECT_EQ(ja["frame_list"], jb["frame_list"]);
+    EXPECT_EQ(ja["nodes"], view["nodes"]);
+    EXPECT_FALSE(ja["truncated"].get<bool>());
+    EXPECT_TRUE(std::filesystem::exists(framePath(dir.file("rf"), jb["frames"].get<uint64_t>())));
+    // At an emulated slow link the same recording gives more frames and the same last one.
+    const CommandResult slow = runFovea(replay + " --rate 20KB/s");
+    ASSERT_EQ(slow.status, 0) << slow.out;
+    const auto js = nlohmann::json::parse(slow.out);
+    EXPECT_GT(js["frames"].get<uint64_t>(), ja["frames"].get<uint64_t>());
+    EXPECT_EQ(js["last_frame_hash"], ja["last_frame_hash"]);
+}
+
+TEST(Cli, viewRecordAndReplayRefuseWhatTheyCannotUse) {
+    TempDir dir;
+    fovea::testing::writeFile(dir.file("junk.fovrec"), "not a recording at all");
+    const CommandResult junk = runFovea("replay " + dir.file("junk.fovrec"));
+    EXPECT_EQ(junk.status, 1) << junk.out;
+    EXPECT_NE(junk.out.find("not a Fovea recording"), std::string::npos) << junk.out;
+    const CommandResult missing = runFovea("replay " + dir.file("none.fovrec"));
+    EXPECT_EQ(missing.status, 1) << missing.out;
+    // Nothing listens: the hello times out with a message, not a hang or a crash.
+    const std::string nobody = "tcp://127.0.0.1:" + std::to_string(freePort());
+    const CommandResult view = runFovea("view " + nobody + " --headless --seconds 1");
+    EXPECT_EQ(view.status, 1) << view.out;
+    EXPECT_NE(view.out.find("no answer from"), std::string::npos) << view.out;
+    const CommandResult ipc = runFovea("view ipc:///tmp/x --headless");
+    EXPECT_EQ(ipc.status, 1) << ipc.out;
+    EXPECT_NE(ipc.out.find("--data"), std::string::npos) << ipc.out;
+    fovea::testing::writeFile(dir.file("bad.txt"), "0 fovea 1,2,3\n10 teleport now\n");
+    const CommandResult script =
+        runFovea("view " + nobody + " --headless --script " + dir.file("bad.txt"));
+    EXPECT_EQ(script.status, 1) << script.out;
+    EXPECT_NE(script.out.find("bad.txt:2: unknown command 'teleport'"), std::string::npos)
+        << script.out;
 }

@@ -332,7 +332,14 @@ void Client::askMissing() {
         ranges.clear();
     };
     for (uint64_t q = std::max(prefix_, base_); q < known_; ++q) {
-        if (seen_[q] || now - asked_[q] < options_.resendAfter) continue;
+        if (seen_[q]) continue;
+        if (asked_[q] == Clock::time_point{}) {
+            // Just found missing: it may still be in our socket (a probe can run ahead of a
+            // starved viewer's reading), so it is asked for only if still missing later.
+            asked_[q] = now;
+            continue;
+        }
+        if (now - asked_[q] < options_.resendAfter) continue;
         asked_[q] = now;
         ++stats_.sequencesAsked;
         if (!ranges.empty() && ranges.back().last + 1 == q)

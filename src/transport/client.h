@@ -24,7 +24,8 @@ struct ClientOptions {
     std::chrono::milliseconds requestTimeout{1000};
     // With no data this long, ask the stream how far it has published, to find a lost tail.
     std::chrono::milliseconds probeInterval{250};
-    // A sequence asked for and still missing this long is asked for again.
+    // A sequence found missing is asked for once it has been missing this long (it may only be
+    // late), and again each time this long passes while it still is.
     std::chrono::milliseconds resendAfter{500};
     // Test hook: a verified data message for which this answers true is dropped on arrival, as
     // a lossy link would, so the tests can see gaps repaired.
