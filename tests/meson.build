@@ -59,6 +59,10 @@ if benchmark_dep.found()
   bench_progressive = executable('bench_progressive', 'bench_progressive.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep])
   benchmark('progressive', bench_progressive, env : test_env, timeout : 600)
+  # The server and clients over loopback tcp, beside plain ZeroMQ PUB/SUB of the same messages.
+  bench_transport = executable('bench_transport', 'bench_transport.cpp', 'test_util.cpp',
+    dependencies : [transport_dep, benchmark_dep])
+  benchmark('transport', bench_transport, env : test_env, timeout : 900)
 endif
 
 # Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this
