@@ -157,12 +157,17 @@ TEST(ViewSession, convergesToTheOfflineImageAndReportsItsMilestones) {
 
 TEST(ViewSession, aSecondViewerFollowsTheFoveaTheFirstSets) {
     Fixture& f = fixture();
+    // The watcher comes first, to a new stream, and sets no fovea: it waits for one.
+    ViewSessionOptions w = f.session("shared");
+    w.follow = true;
+    ViewSession watching(w);
+    watching.start();
+    EXPECT_EQ(watching.client().epoch(), 0u);
     ViewSessionOptions o = f.session("shared");
     o.fovea = FoveaRequest{{8, 8, 8}, 8};
     ViewSession steering(o);
     steering.start();
-    ViewSession watching(f.session("shared")); // no fovea of its own
-    watching.start();
+    EXPECT_EQ(steering.client().epoch(), 1u);
     ASSERT_TRUE(runUntil({&steering, &watching},
                          [&] { return steering.complete() && watching.complete(); }));
     EXPECT_EQ(watching.fovea().centre, (std::array<int64_t, 3>{8, 8, 8}));

@@ -31,6 +31,7 @@ struct ViewArgs {
     int threads = 1;
     int foveaIntervalMs = 100;
     bool headless = false;
+    bool follow = false;
     std::string frames;
     std::string script;
     double seconds = 0;
@@ -73,6 +74,11 @@ int runView(const ViewArgs& args) {
     o.client.name = "fovea view";
     o.stream = args.stream;
     o.volume = args.volume;
+    o.follow = args.follow;
+    if (args.follow && !args.fovea.empty()) fail("--follow watches the stream's fovea: no --fovea");
+    // A watcher cannot know when the stream is done: someone else decides where it goes.
+    if (args.follow && args.headless && args.seconds <= 0)
+        fail("--follow --headless runs until --seconds: give it");
     if (!args.fovea.empty())
         o.fovea = FoveaRequest{parseTriple(args.fovea, "--fovea"), args.foveaSize};
     const auto scheme = schemeFromName(args.scheme);
@@ -138,7 +144,7 @@ int runView(const ViewArgs& args) {
             if (s.tf) session.setTransferFunction(loadTransferFunction(*s.tf));
         }
         if (args.seconds > 0 && elapsed.count() >= args.seconds * 1e3) break;
-        if (args.headless && nextStep == script.size() && session.complete()) break;
+        if (args.headless && !args.follow && nextStep == script.size() && session.complete()) break;
 
         std::chrono::milliseconds timeout{16};
         if (nextStep < script.size())
@@ -218,6 +224,8 @@ Command addViewCommand(CLI::App& fovea) {
     app->add_option("--fovea-interval", args->foveaIntervalMs,
                     "At most one fovea request per this many ms")
         ->capture_default_str();
+    app->add_flag("--follow", args->follow,
+                  "Watch the fovea other viewers of the stream set; never set one unasked");
     app->add_flag("--headless", args->headless,
                   "No window (SDL's dummy driver): end when the schedule is complete");
     app->add_option("--frames", args->frames, "Write every frame as DIR/frame-NNNNNN.png");

@@ -42,7 +42,7 @@ void ViewSession::start() {
         wanted_.request = *options_.fovea;
         pending_ = true;
         sendFovea();
-    } else if (joined.epoch == 0) { // a new stream: nobody looks anywhere yet
+    } else if (joined.epoch == 0 && !options_.follow) { // a new stream: nobody looks anywhere
         const Dims& d = layout().dims();
         wanted_.request = FoveaRequest{{d[0] / 2, d[1] / 2, d[2] / 2}, 50};
         pending_ = true;
@@ -155,7 +155,9 @@ void ViewSession::follow() {
         r.bytesAtStart = client_.stats().bytes;
         const Schedule schedule = makeSchedule(layout(), stream->request, stream->scheme);
         r.all = keysOf(schedule);
-        r.scheduled = r.all.size();
+        // As the server counts for its requester: the nodes not yet held, still to come.
+        r.scheduled = static_cast<uint64_t>(std::count_if(
+            r.all.begin(), r.all.end(), [&](const NodeKey& k) { return !client_.holds(k); }));
         if (!schedule.iterations.empty()) r.firstImage = schedule.iterations.front();
         const Schedule regions = makeSchedule(layout(), stream->request, Scheme::RegionBased);
         if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();

@@ -21,6 +21,9 @@ struct ViewSessionOptions {
     // Where the session starts; none: follow the stream's fovea if it has one, else the volume's
     // centre at size 50.
     std::optional<FoveaRequest> fovea;
+    // Never set a fovea unasked: watch the one other viewers of the stream set (a user's own
+    // moves still go out).
+    bool follow = false;
     Scheme scheme = Scheme::RegionBased;
     View view;
     TransferFunction tf;
