@@ -32,6 +32,7 @@ struct ViewArgs {
     int foveaIntervalMs = 100;
     bool headless = false;
     bool follow = false;
+    bool stillMouse = false;
     std::string frames;
     std::string script;
     double seconds = 0;
@@ -52,10 +53,11 @@ std::vector<std::string> overlayLines(const ViewStatus& s) {
     std::string layers = "layers held:";
     for (size_t i = s.shellLayers.size(); i-- > 0;) {
         const auto [coarsest, finest] = s.shellLayers[i];
+        if (s.shellCells[i] == 0) continue; // S_i = S_i+1 (a ROI covering its whole layer)
         const std::string name =
             i + 1 == s.shellLayers.size() ? std::string("fovea") : fmt::format("S{}", i);
         if (coarsest < 0)
-            layers += fmt::format("  {} -", name);
+            layers += fmt::format("  {} none", name);
         else if (coarsest == finest)
             layers += fmt::format("  {} {}", name, finest);
         else
@@ -125,7 +127,7 @@ int runView(const ViewArgs& args) {
 
     using Clock = std::chrono::steady_clock;
     const Clock::time_point t0 = Clock::now();
-    bool followMouse = true, overlay = true;
+    bool followMouse = !args.stillMouse, overlay = true;
     const std::vector<std::string_view> presets = transferFunctionPresetNames();
     size_t preset = 0;
     while (!stopRequested) {
@@ -226,6 +228,8 @@ Command addViewCommand(CLI::App& fovea) {
         ->capture_default_str();
     app->add_flag("--follow", args->follow,
                   "Watch the fovea other viewers of the stream set; never set one unasked");
+    app->add_flag("--still-mouse", args->stillMouse,
+                  "The fovea does not follow the mouse until the f key (for demos, screenshots)");
     app->add_flag("--headless", args->headless,
                   "No window (SDL's dummy driver): end when the schedule is complete");
     app->add_option("--frames", args->frames, "Write every frame as DIR/frame-NNNNNN.png");

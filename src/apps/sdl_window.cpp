@@ -91,6 +91,8 @@ WindowInput SdlWindow::poll() {
             in.quit = true;
             break;
         case SDL_MOUSEMOTION:
+            // Only a pointer over the window moves the fovea (X sends one on mapping, too).
+            if (SDL_GetMouseFocus() != impl_->window) break;
             in.mouseMoved = true;
             in.mouseX = e.motion.x + 0.5;
             in.mouseY = e.motion.y + 0.5;

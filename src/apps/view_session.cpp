@@ -219,6 +219,7 @@ ViewStatus ViewSession::status() const {
     if (!shells_) return s;
     const std::vector<Box> shells = shellBoxes(layout(), *shells_);
     s.shellLayers.assign(shells.size(), {-1, -1});
+    s.shellCells.assign(shells.size(), 0);
     const LayeredVolume& v = client_.volume();
     const int64_t side = v.cellSide();
     const Dims& dims = layout().dims();
@@ -239,6 +240,7 @@ ViewStatus ViewSession::status() const {
                 }
                 const Tile* tile = v.cellTile(cx, cy, cz);
                 const int layer = tile ? tile->layer : -1;
+                ++s.shellCells[shell];
                 auto& [coarsest, finest] = s.shellLayers[shell];
                 if (layer >= 0) {
                     coarsest = coarsest < 0 ? layer : std::min(coarsest, layer);

@@ -42,6 +42,7 @@ struct ViewStatus {
     double foveaFullResolution = 0; // of the fovea's cells, those held at layer L
     // Per shell i (0 outermost .. L the fovea): the coarsest and finest layer held, -1 if none.
     std::vector<std::pair<int, int>> shellLayers;
+    std::vector<int64_t> shellCells; // cells of each shell (0: the shell is empty)
     uint64_t nodes = 0, bytes = 0;
     double frameMs = 0;
     uint64_t frames = 0;
