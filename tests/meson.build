@@ -23,6 +23,7 @@ test_suites = {
   'raycast' : 'test_raycast.cpp',
   'render' : 'test_render.cpp',
   'shading' : 'test_shading.cpp',
+  'node_cache' : 'test_node_cache.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites

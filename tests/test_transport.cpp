@@ -647,3 +647,58 @@ TEST(Recording, tornCorruptAndForeignFilesAreToldApart) {
     EXPECT_EQ(stats.added + stats.refused + stats.duplicates, messages);
     EXPECT_GE(stats.added, messages - 1);
 }
+
+TEST_P(Transport, aCacheBudgetEvictsFarNodesAndAFoveaComingBackFetchesThemAgain) {
+    Server server(serverOptions(endpointsFor(GetParam(), dir)));
+    server.start();
+    const Store store = Store::open(smallStore().path);
+    const Layout& layout = store.layout();
+    const FoveaRequest a{{5, 5, 5}, 6}, b{{34, 30, 25}, 6};
+    const std::vector<NodeKey> wa = foveatedNodeSet(layout, a), wb = foveatedNodeSet(layout, b);
+
+    // Unbounded: each fovea's nodes alone, and both. The budget holds either fovea but not both.
+    const auto bytesHolding = [&](const std::string& stream, std::vector<FoveaRequest> foveas) {
+        Viewer measure(clientOptions(server));
+        measure.start(stream);
+        for (const FoveaRequest& f : foveas) {
+            measure.setFovea(f);
+            EXPECT_TRUE(converge({&measure}, foveatedNodeSet(layout, f)));
+        }
+        return measure.client.cache().bytes();
+    };
+    const int64_t onlyA = bytesHolding("only-a", {a}), onlyB = bytesHolding("only-b", {b});
+    const int64_t both = bytesHolding("both", {a, b});
+    ASSERT_LT(std::max(onlyA, onlyB), both);
+    ClientOptions options = clientOptions(server);
+    const int64_t budget = (std::max(onlyA, onlyB) + both) / 2;
+    options.cacheBudget = budget;
+    Viewer viewer(std::move(options));
+    viewer.start("bounded");
+    viewer.setFovea(a);
+    ASSERT_TRUE(converge({&viewer}, wa));
+    viewer.setFovea(b);
+    const auto deadline = Clock::now() + 8s;
+    while (!viewer.client.holdsAll(wb) && Clock::now() < deadline) {
+        viewer.step(wb);
+        EXPECT_LE(viewer.client.cache().bytes(), budget) << "after a poll";
+    }
+    ASSERT_TRUE(viewer.client.holdsAll(wb));
+    viewer.step(wb); // a poll after the last arrival, which may have come inside setFovea
+    EXPECT_LE(viewer.client.cache().bytes(), budget);
+    EXPECT_GT(viewer.client.stats().evicted, 0u) << onlyA << " " << onlyB << " " << both << " "
+                                                 << viewer.client.cache().bytes();
+    EXPECT_FALSE(viewer.client.holdsAll(wa)); // some of a's fine nodes made room
+
+    // Back to a: what was evicted is asked for again and comes; b's far nodes go instead.
+    viewer.setFovea(a);
+    ASSERT_TRUE(converge({&viewer}, wa));
+    EXPECT_GT(viewer.client.stats().refetched, 0u);
+    EXPECT_LE(viewer.client.cache().bytes(), budget);
+    // The image is the offline render of exactly the nodes held now.
+    std::vector<NodeKey> held;
+    for (int64_t i = 0; i < layout.nodeCount(); ++i)
+        if (viewer.client.holds(layout.keyOf(i))) held.push_back(layout.keyOf(i));
+    EXPECT_EQ(
+        maxChannelDifference(viewer.image(), offlineImage(store, {Scheme::RegionBased, {held}}, a)),
+        0.0);
+}

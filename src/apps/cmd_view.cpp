@@ -30,6 +30,7 @@ struct ViewArgs {
     std::string tf = "mri-grey";
     int threads = 1;
     int foveaIntervalMs = 100;
+    double cacheMiB = 0;
     bool headless = false;
     bool follow = false;
     bool stillMouse = false;
@@ -74,6 +75,9 @@ int runView(const ViewArgs& args) {
     o.client.control = args.endpoint;
     o.client.data = args.data.empty() ? dataEndpointFor(args.endpoint) : args.data;
     o.client.name = "fovea view";
+    if (!(args.cacheMiB >= 0 && args.cacheMiB < 1 << 24))
+        fail("--cache-mib {}: expected 0 (no limit) to 2^24", args.cacheMiB);
+    o.client.cacheBudget = static_cast<int64_t>(args.cacheMiB * 1024 * 1024);
     o.stream = args.stream;
     o.volume = args.volume;
     o.follow = args.follow;
@@ -226,6 +230,8 @@ Command addViewCommand(CLI::App& fovea) {
     app->add_option("--fovea-interval", args->foveaIntervalMs,
                     "At most one fovea request per this many ms")
         ->capture_default_str();
+    app->add_option("--cache-mib", args->cacheMiB,
+                    "Decoded nodes kept, in MiB (0: no limit); far, fine nodes go first");
     app->add_flag("--follow", args->follow,
                   "Watch the fovea other viewers of the stream set; never set one unasked");
     app->add_flag("--still-mouse", args->stillMouse,

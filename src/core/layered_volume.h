@@ -76,6 +76,9 @@ public:
 
     // Holds `tile` where it is finer than what each cell of its footprint holds now.
     void place(std::shared_ptr<const Tile> tile);
+    // The cells `tile` holds go back to `coarser` (the tile it was placed over: its parent's),
+    // when a cache evicts it; cells held by anything else are left alone.
+    void revert(const Tile& tile, std::shared_ptr<const Tile> coarser);
     // Drops every tile (a fovea change keeps them: see NodeCache; this is for tests).
     void clear();
 

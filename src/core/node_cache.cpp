@@ -4,10 +4,19 @@
 
 #include <algorithm>
 #include <cassert>
+#include <cmath>
+#include <queue>
+#include <set>
 
 namespace fovea {
 
 namespace {
+
+int64_t entryBytes(const Tile& t, const std::vector<int64_t>& layerValues) {
+    return static_cast<int64_t>(t.values.size() * sizeof(float) +
+                                t.normals.size() * sizeof(uint16_t) +
+                                layerValues.size() * sizeof(int64_t));
+}
 
 int64_t floorDiv(int64_t a, int64_t b) {
     const int64_t q = a / b;
@@ -36,6 +45,7 @@ int NodeCache::insert(const NodeKey& key, std::span<const int64_t> coefficients,
     const auto parent = layout_.parent(key);
     if (parent && !has(*parent)) {
         waiting_.emplace(key, std::vector<int64_t>(coefficients.begin(), coefficients.end()));
+        bytes_ += static_cast<int64_t>(coefficients.size() * sizeof(int64_t));
         return 0;
     }
     int made = 0;
@@ -114,6 +124,7 @@ void NodeCache::make(const NodeKey& key, std::span<const int64_t> coefficients,
     computeTileNormals(*t, layout_.dims());
     entry.tile = t;
     if (layer < L) entry.layerValues = std::move(values);
+    bytes_ += entryBytes(*t, entry.layerValues);
     tiles_.emplace(key, std::move(entry));
     if (volume) volume->place(t);
     ++made;
@@ -126,6 +137,7 @@ void NodeCache::make(const NodeKey& key, std::span<const int64_t> coefficients,
         if (w == waiting_.end()) continue;
         std::vector<int64_t> c = std::move(w->second);
         waiting_.erase(w);
+        bytes_ -= static_cast<int64_t>(c.size() * sizeof(int64_t));
         make(children[i], c, volume, made);
     }
 }
@@ -138,6 +150,56 @@ void NodeCache::placeAll(LayeredVolume& volume) const {
         return a->tile->layer < b->tile->layer;
     });
     for (const Entry* e : order) volume.place(e->tile);
+}
+
+std::vector<NodeKey> NodeCache::evict(int64_t budget, std::span<const NodeKey> keep,
+                                      const std::array<int64_t, 3>& centre, LayeredVolume* volume) {
+    std::vector<NodeKey> evicted;
+    if (bytes_ <= budget) return evicted;
+    const std::set<NodeKey> kept(keep.begin(), keep.end());
+    // Children held per node, so a node is a candidate once its last child has gone.
+    std::map<NodeKey, int> heldChildren;
+    for (const auto& [key, e] : tiles_)
+        if (const auto p = layout_.parent(key)) ++heldChildren[*p];
+    const auto distance = [&](const NodeKey& key) {
+        const Box fp = layout_.footprint(key);
+        double d2 = 0;
+        for (int a = 0; a < 3; ++a) {
+            const double lo = static_cast<double>(fp.origin[a]);
+            const double hi = static_cast<double>(fp.origin[a] + fp.size[a] - 1);
+            const double c = static_cast<double>(centre[a]);
+            const double d = c < lo ? lo - c : (c > hi ? c - hi : 0);
+            d2 += d * d;
+        }
+        return std::sqrt(d2) / static_cast<double>(fp.size[0]);
+    };
+    struct Candidate {
+        double score;
+        int level;
+        NodeKey key;
+        bool operator<(const Candidate& o) const { // a max-heap: least useful on top
+            return score != o.score ? score < o.score : level < o.level;
+        }
+    };
+    std::priority_queue<Candidate> heap;
+    const auto consider = [&](const NodeKey& key) {
+        if (key.level == kAverageLevel || kept.count(key) || heldChildren[key] > 0) return;
+        heap.push({distance(key), key.level, key});
+    };
+    for (const auto& [key, e] : tiles_) consider(key);
+    while (bytes_ > budget && !heap.empty()) {
+        const NodeKey key = heap.top().key;
+        heap.pop();
+        auto it = tiles_.find(key);
+        const NodeKey parent = *layout_.parent(key);
+        const Entry& p = tiles_.at(parent);
+        if (volume) volume->revert(*it->second.tile, p.tile);
+        bytes_ -= entryBytes(*it->second.tile, it->second.layerValues);
+        tiles_.erase(it);
+        evicted.push_back(key);
+        if (--heldChildren[parent] == 0) consider(parent);
+    }
+    return evicted;
 }
 
 LayeredVolume makeLayeredVolume(const Store& store) {

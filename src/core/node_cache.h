@@ -5,6 +5,7 @@
 #include "layout.h"
 #include "store.h"
 
+#include <array>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -36,6 +37,18 @@ public:
     // Places every tile made so far into `volume` (a new volume after a fovea or view change).
     void placeAll(LayeredVolume& volume) const;
 
+    // Bytes the cache holds: tile values and normals, the layer values kept for finer levels,
+    // and nodes waiting for their parent.
+    int64_t bytes() const { return bytes_; }
+    // Drops detail nodes until bytes() <= budget (or nothing more may go) and returns them. Only
+    // nodes no cached node depends on go (no child held: an ancestor still needed stays), never
+    // one of `keep` (the current fovea's node set) nor an average block (the coarse image).
+    // The least useful go first: farthest from `centre` (full-resolution voxels) relative to
+    // their footprint's size, the finest first among equals. Their cells in `volume` fall back
+    // to the parent's coarser tile, so the volume still holds every region it held.
+    std::vector<NodeKey> evict(int64_t budget, std::span<const NodeKey> keep,
+                               const std::array<int64_t, 3>& centre, LayeredVolume* volume);
+
 private:
     struct Entry {
         std::shared_ptr<Tile> tile;
@@ -49,6 +62,7 @@ private:
     int64_t lo_, hi_; // the stored type's range, to clamp garbage from a hostile node
     std::map<NodeKey, Entry> tiles_;
     std::map<NodeKey, std::vector<int64_t>> waiting_; // parent's tile not made yet
+    int64_t bytes_ = 0;
 };
 
 // An empty layered volume with the store's geometry and value range.

@@ -188,6 +188,7 @@ void Client::resetSequences(uint64_t next) {
     next = std::min<uint64_t>(next, n);
     base_ = known_ = prefix_ = next;
     seen_.assign(n, 0);
+    ingest_->forgetSequences(); // a new sequence space
     asked_.assign(n, Clock::time_point{});
 }
 
@@ -195,7 +196,38 @@ int Client::poll(std::chrono::milliseconds timeout) {
     maintain();
     const int added = pump(timeout);
     maintain();
+    keepFovea();
     return added;
+}
+
+void Client::keepFovea() {
+    if (!ingest_ || lost_) return;
+    std::optional<FoveaRequest> current;
+    if (fovea_) current = fovea_->request();
+    if (const auto& s = ingest_->streamFovea(); s && s->epoch > epoch_) current = s->request;
+    if (current &&
+        (!keptFor_ || keptFor_->centre != current->centre || keptFor_->size != current->size)) {
+        keptFor_ = current;
+        keep_ = foveatedNodeSet(layout(), *current);
+        // Nodes the new fovea needs that were evicted: the stream published them already, so
+        // they come only if asked for.
+        std::vector<wire::SequenceRange> ranges;
+        for (const NodeKey& key : keep_) {
+            const uint64_t q = ingest_->sequenceOf(key);
+            if (holds(key) || q >= seen_.size()) continue;
+            ++stats_.refetched;
+            ranges.push_back({q, q});
+            if (ranges.size() == wire::kMaxRanges) {
+                send(nextId_++, wire::Resend{stream_, std::move(ranges)});
+                ranges.clear();
+            }
+        }
+        if (!ranges.empty()) send(nextId_++, wire::Resend{stream_, std::move(ranges)});
+    }
+    if (options_.cacheBudget <= 0 || ingest_->cache().bytes() <= options_.cacheBudget) return;
+    const std::array<int64_t, 3> centre =
+        keptFor_ ? keptFor_->centre : std::array<int64_t, 3>{0, 0, 0};
+    stats_.evicted += ingest_->evict(options_.cacheBudget, keep_, centre).size();
 }
 
 int Client::pump(std::chrono::milliseconds timeout) {

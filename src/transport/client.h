@@ -27,6 +27,10 @@ struct ClientOptions {
     // A sequence found missing is asked for once it has been missing this long (it may only be
     // late), and again each time this long passes while it still is.
     std::chrono::milliseconds resendAfter{500};
+    // Bytes of decoded data the node cache may hold (NodeCache::bytes); 0: no limit. Past it
+    // the least useful nodes go (far from the fovea, fine), never the current fovea's node set
+    // or an ancestor a held node needs; a later fovea that needs them asks for them again.
+    int64_t cacheBudget = 0;
     // Test hook: a verified data message for which this answers true is dropped on arrival, as
     // a lossy link would, so the tests can see gaps repaired.
     std::function<bool(const wire::NodeEnvelope&)> dropForTest;
@@ -48,6 +52,8 @@ struct ClientStats {
     uint64_t droppedForTest = 0; // by ClientOptions::dropForTest
     uint64_t reconnects = 0;     // Hello / Join / SetFovea sent again after a timeout
     uint64_t errorsReceived = 0; // Error replies
+    uint64_t evicted = 0;        // nodes dropped from the cache for its budget
+    uint64_t refetched = 0;      // evicted nodes asked for again by a later fovea
 };
 
 // A viewer's end of the stream (DEALER to the server's ROUTER, SUB to its PUB): joins a stream,
@@ -111,6 +117,9 @@ private:
     void askMissing();
     void resetSequences(uint64_t next);
     void reconnect();
+    // The fovea whose node set the cache keeps: the stream's newest. Asks again for nodes of a
+    // new one that were evicted, and evicts down to the budget.
+    void keepFovea();
 
     ClientOptions options_;
     zmq::context_t context_;
@@ -135,6 +144,9 @@ private:
     uint64_t prefix_ = 0; // every sequence in [base_, prefix_) has arrived
     std::vector<uint8_t> seen_;
     std::vector<std::chrono::steady_clock::time_point> asked_; // last asked for, by sequence
+
+    std::optional<FoveaRequest> keptFor_;
+    std::vector<NodeKey> keep_; // foveatedNodeSet of keptFor_, sorted
 
     ClientStats stats_;
 };

@@ -21,6 +21,23 @@ NodeIngest::NodeIngest(const wire::VolumeMeta& meta) : meta_(meta) {
     volume_ = LayeredVolume(layout, info, static_cast<float>(meta_.valueMin),
                             static_cast<float>(meta_.valueMax));
     held_.assign(static_cast<size_t>(layout.nodeCount()), 0);
+    forgetSequences();
+}
+
+void NodeIngest::forgetSequences() {
+    sequences_.assign(held_.size(), UINT64_MAX);
+}
+
+uint64_t NodeIngest::sequenceOf(const NodeKey& key) const {
+    return layout().contains(key) ? sequences_[static_cast<size_t>(layout().indexOf(key))]
+                                  : UINT64_MAX;
+}
+
+std::vector<NodeKey> NodeIngest::evict(int64_t budget, std::span<const NodeKey> keep,
+                                       const std::array<int64_t, 3>& centre) {
+    std::vector<NodeKey> gone = cache_->evict(budget, keep, centre, &volume_);
+    for (const NodeKey& key : gone) held_[static_cast<size_t>(layout().indexOf(key))] = 0;
+    return gone;
 }
 
 bool NodeIngest::holds(const NodeKey& key) const {
@@ -43,6 +60,7 @@ NodeIngest::Result NodeIngest::accept(const wire::NodeEnvelope& e,
         !wire::payloadMatches(e, payload))
         return Result::Refused;
     const size_t index = static_cast<size_t>(layout.indexOf(e.key));
+    sequences_[index] = e.sequence;
     if (held_[index]) {
         noteFovea(e);
         return Result::Duplicate;

@@ -46,13 +46,23 @@ public:
     };
     const std::optional<StreamFovea>& streamFovea() const { return fovea_; }
 
+    // Evicts from the cache (NodeCache::evict) down to `budget` bytes, keeping `keep`; the
+    // evicted nodes are no longer held, so they are taken again when they come.
+    std::vector<NodeKey> evict(int64_t budget, std::span<const NodeKey> keep,
+                               const std::array<int64_t, 3>& centre);
+    // The sequence a node last came under (UINT64_MAX: none known), for asking it again after
+    // an eviction; forgotten when the sequence space changes (a new join, a restarted server).
+    uint64_t sequenceOf(const NodeKey& key) const;
+    void forgetSequences();
+
 private:
     void noteFovea(const wire::NodeEnvelope& envelope);
 
     wire::VolumeMeta meta_;
     std::unique_ptr<NodeCache> cache_;
     LayeredVolume volume_;
-    std::vector<uint8_t> held_; // by node index
+    std::vector<uint8_t> held_;       // by node index
+    std::vector<uint64_t> sequences_; // by node index
     std::vector<int64_t> coefficients_;
     std::vector<int32_t> narrow_;
     std::optional<StreamFovea> fovea_;
