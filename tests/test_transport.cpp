@@ -251,10 +251,13 @@ TEST_P(Transport, fourViewersOfOneStreamEndWithTheSameImage) {
 }
 
 TEST_P(Transport, aFoveaMovePublishesOnlyTheNodesItAdds) {
-    Server server(serverOptions(endpointsFor(GetParam(), dir)));
-    server.start();
     const Store store = Store::open(smallStore().path);
     const Layout& layout = store.layout();
+    // Paced so the whole store takes about half a second: nodes come in several batches.
+    uint64_t total = 0;
+    for (int64_t i = 0; i < layout.nodeCount(); ++i) total += store.entry(i).size;
+    Server server(serverOptions(endpointsFor(GetParam(), dir), 2 * total));
+    server.start();
     const FoveaRequest first{{8, 8, 8}, 8}, second{{32, 28, 22}, 8};
     const std::vector<NodeKey> w1 = foveatedNodeSet(layout, first);
     const std::vector<NodeKey> w2 = foveatedNodeSet(layout, second);
@@ -269,7 +272,22 @@ TEST_P(Transport, aFoveaMovePublishesOnlyTheNodesItAdds) {
     viewer.setFovea(first);
     ASSERT_TRUE(converge({&viewer}, w1));
     viewer.setFovea(second);
-    ASSERT_TRUE(converge({&viewer}, w2));
+    // New shells redo every part that has samples once; after that an update redoes only the
+    // parts whose regions the arriving nodes changed.
+    std::vector<std::pair<int, int>> updates; // parts rendered, of parts
+    const auto deadline = Clock::now() + 8s;
+    while (!viewer.client.holdsAll(w2) && Clock::now() < deadline)
+        if (viewer.client.poll(20ms) > 0) {
+            viewer.renderer.update(viewer.client.volume());
+            const auto& u = viewer.renderer.lastUpdate();
+            updates.push_back({u.partsRendered, u.partsTotal});
+        }
+    ASSERT_TRUE(viewer.client.holdsAll(w2));
+    ASSERT_GE(updates.size(), 2u);
+    for (size_t i = 1; i < updates.size(); ++i) EXPECT_LT(updates[i].first, updates[i].second);
+    viewer.renderer.update(viewer.client.volume()); // whatever came inside setFovea
+    viewer.renderer.update(viewer.client.volume());
+    EXPECT_EQ(viewer.renderer.lastUpdate().partsRendered, 0); // nothing new: nothing redone
     EXPECT_EQ(server.stats().nodesPublished, both.size());
     EXPECT_EQ(viewer.client.stats().nodes, both.size());
     EXPECT_EQ(viewer.client.epoch(), 2u);
@@ -685,8 +703,8 @@ TEST_P(Transport, aCacheBudgetEvictsFarNodesAndAFoveaComingBackFetchesThemAgain)
     ASSERT_TRUE(viewer.client.holdsAll(wb));
     viewer.step(wb); // a poll after the last arrival, which may have come inside setFovea
     EXPECT_LE(viewer.client.cache().bytes(), budget);
-    EXPECT_GT(viewer.client.stats().evicted, 0u) << onlyA << " " << onlyB << " " << both << " "
-                                                 << viewer.client.cache().bytes();
+    EXPECT_GT(viewer.client.stats().evicted, 0u)
+        << onlyA << " " << onlyB << " " << both << " " << viewer.client.cache().bytes();
     EXPECT_FALSE(viewer.client.holdsAll(wa)); // some of a's fine nodes made room
 
     // Back to a: what was evicted is asked for again and comes; b's far nodes go instead.

@@ -15,7 +15,7 @@ std::pair<double, double> parseAngles(std::string_view text, std::string_view wh
 // "512x384" -> {512, 384} (an --image option); throws Error otherwise.
 std::pair<int, int> parseImageSize(const std::string& text);
 // The data endpoint of a server whose control endpoint is tcp://HOST:PORT, as `fovea serve`
-// binds them by default: tcp://HOST:PORT+1. Throws Error for any other form (give --data).
+// binds them by default and with --bind: tcp://HOST:PORT+1. Throws Error for any other form (give --data).
 std::string dataEndpointFor(const std::string& control);
 // 1536 -> "1.50 KiB"
 std::string humanBytes(uint64_t bytes);

@@ -14,6 +14,7 @@ namespace {
 
 struct ServeArgs {
     std::vector<std::string> stores;
+    std::string bind;
     std::string control = "tcp://*:7420";
     std::string data = "tcp://*:7421";
     std::string rate = "0";
@@ -32,6 +33,10 @@ int runServe(const ServeArgs& args) {
     options.stores = args.stores;
     options.control = args.control;
     options.data = args.data;
+    if (!args.bind.empty()) { // control at the port, data at the next, as viewers assume
+        options.control = args.bind;
+        options.data = dataEndpointFor(args.bind);
+    }
     const uint64_t rate = transport::parseRate(args.rate);
     options.bytesPerSecond = rate;
     transport::Server server(std::move(options));
@@ -65,6 +70,8 @@ Command addServeCommand(CLI::App& fovea) {
         "serve", "Stream stores' nodes to viewers (ZeroMQ), until SIGINT or SIGTERM");
     app->add_option("store", args->stores, "Store files; each is a volume named by its stem")
         ->required();
+    app->add_option("--bind", args->bind,
+                    "tcp://HOST:PORT: control there, data at PORT + 1 (instead of the two below)");
     app->add_option("--control", args->control, "Control endpoint (ROUTER)")->capture_default_str();
     app->add_option("--data", args->data, "Data endpoint (PUB)")->capture_default_str();
     app->add_option("--rate", args->rate,
