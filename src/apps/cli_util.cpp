@@ -4,6 +4,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <fmt/core.h>
 #include <string>
@@ -59,6 +60,32 @@ std::string dataEndpointFor(const std::string& control) {
     }
     if (port < 1 || port >= 65535) fail("{}: port {} out of range", control, port);
     return fmt::format("{}:{}", control.substr(0, colon), port + 1);
+}
+
+View parseViewOptions(const std::string& angles, const std::string& image, double zoom) {
+    View view;
+    std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(angles, "--view");
+    std::tie(view.width, view.height) = parseImageSize(image);
+    view.zoom = zoom;
+    validateView(view);
+    return view;
+}
+
+namespace {
+std::atomic<bool> stopRequested{false};
+static_assert(std::atomic<bool>::is_always_lock_free);
+void requestStop(int) {
+    stopRequested = true;
+}
+} // namespace
+
+const std::atomic<bool>& stopOnSignals() {
+    struct sigaction action {};
+    action.sa_handler = requestStop;
+    sigemptyset(&action.sa_mask);
+    sigaction(SIGINT, &action, nullptr);
+    sigaction(SIGTERM, &action, nullptr);
+    return stopRequested;
 }
 
 std::string humanBytes(uint64_t bytes) {

@@ -1,6 +1,9 @@
 #pragma once
 
+#include "view.h"
+
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -15,8 +18,14 @@ std::pair<double, double> parseAngles(std::string_view text, std::string_view wh
 // "512x384" -> {512, 384} (an --image option); throws Error otherwise.
 std::pair<int, int> parseImageSize(const std::string& text);
 // The data endpoint of a server whose control endpoint is tcp://HOST:PORT, as `fovea serve`
-// binds them by default and with --bind: tcp://HOST:PORT+1. Throws Error for any other form (give --data).
+// binds them by default and with --bind: tcp://HOST:PORT+1. Throws Error for any other form (give
+// --data).
 std::string dataEndpointFor(const std::string& control);
+// A view from --view YAW,PITCH, --image WxH and --zoom, validated; throws Error otherwise.
+View parseViewOptions(const std::string& angles, const std::string& image, double zoom);
+// Installs SIGINT and SIGTERM handlers that set the returned flag (lock-free, so a handler may),
+// for the long-running commands' loops to poll.
+const std::atomic<bool>& stopOnSignals();
 // 1536 -> "1.50 KiB"
 std::string humanBytes(uint64_t bytes);
 // Peak resident memory of this process so far, in bytes (getrusage).

@@ -5,7 +5,6 @@
 #include "recording.h"
 
 #include <atomic>
-#include <csignal>
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
@@ -22,11 +21,6 @@ struct RecordArgs {
     double seconds = 0;
     double idle = 0;
 };
-
-std::atomic<bool> stopRequested{false};
-void requestStop(int) {
-    stopRequested = true;
-}
 
 int runRecord(const RecordArgs& args) {
     if (args.seconds < 0 || args.idle < 0) fail("--seconds and --idle must be >= 0");
@@ -66,11 +60,7 @@ int runRecord(const RecordArgs& args) {
     for (const Early& m : early) writer->write(m.ns, m.envelope, m.payload);
     early.clear();
 
-    struct sigaction action {};
-    action.sa_handler = requestStop;
-    sigemptyset(&action.sa_mask);
-    sigaction(SIGINT, &action, nullptr);
-    sigaction(SIGTERM, &action, nullptr);
+    const std::atomic<bool>& stopRequested = stopOnSignals();
     Clock::time_point flushed = t0;
     while (!stopRequested) {
         client.poll(std::chrono::milliseconds(50));

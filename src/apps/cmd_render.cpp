@@ -52,11 +52,7 @@ double secondsSince(std::chrono::steady_clock::time_point t0) {
 }
 
 int runRender(const RenderArgs& args) {
-    View view;
-    std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
-    std::tie(view.width, view.height) = parseImageSize(args.image);
-    view.zoom = args.zoom;
-    validateView(view);
+    const View view = parseViewOptions(args.view, args.image, args.zoom);
     TransferFunction tf = loadTransferFunction(args.tf);
     if (!args.mode.empty()) {
         if (args.mode == "ea")

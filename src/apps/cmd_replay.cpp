@@ -29,11 +29,7 @@ struct ReplayArgs {
 };
 
 int runReplay(const ReplayArgs& args) {
-    View view;
-    std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
-    std::tie(view.width, view.height) = parseImageSize(args.image);
-    view.zoom = args.zoom;
-    validateView(view);
+    const View view = parseViewOptions(args.view, args.image, args.zoom);
     const TransferFunction tf = loadTransferFunction(args.tf);
     if (args.threads < 1 || args.threads > 64) fail("--threads {}: expected 1 to 64", args.threads);
     if (args.frameMs < 1) fail("--frame-ms {}: must be at least 1", args.frameMs);

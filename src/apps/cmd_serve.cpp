@@ -5,7 +5,6 @@
 #include "server.h"
 
 #include <atomic>
-#include <csignal>
 #include <fmt/core.h>
 
 namespace fovea::apps {
@@ -19,14 +18,6 @@ struct ServeArgs {
     std::string data = "tcp://*:7421";
     std::string rate = "0";
 };
-
-// Lock-free, so a signal handler may set it; the server loop polls with a timeout and reads it.
-std::atomic<bool> stopRequested{false};
-static_assert(std::atomic<bool>::is_always_lock_free);
-
-void requestStop(int) {
-    stopRequested = true;
-}
 
 int runServe(const ServeArgs& args) {
     transport::ServerOptions options;
@@ -50,11 +41,7 @@ int runServe(const ServeArgs& args) {
                    v.dims[1], v.dims[2], v.maxLayer, v.nodeCount, args.stores[i]);
     }
     std::fflush(stdout);
-    struct sigaction action {};
-    action.sa_handler = requestStop;
-    sigemptyset(&action.sa_mask);
-    sigaction(SIGINT, &action, nullptr);
-    sigaction(SIGTERM, &action, nullptr);
+    const std::atomic<bool>& stopRequested = stopOnSignals();
     server.run(stopRequested);
     const transport::ServerStats s = server.stats();
     fmt::print("stopped: {} nodes published, {} resent, {} sent, {} bad messages\n",

@@ -7,7 +7,6 @@
 #include "view_session.h"
 
 #include <atomic>
-#include <csignal>
 #include <filesystem>
 #include <fmt/core.h>
 #include <thread>
@@ -39,11 +38,6 @@ struct ViewArgs {
     double seconds = 0;
     bool json = false;
 };
-
-std::atomic<bool> stopRequested{false};
-void requestStop(int) {
-    stopRequested = true;
-}
 
 std::vector<std::string> overlayLines(const ViewStatus& s) {
     std::vector<std::string> lines;
@@ -90,10 +84,7 @@ int runView(const ViewArgs& args) {
     const auto scheme = schemeFromName(args.scheme);
     if (!scheme) fail("--scheme {}: expected region-based or coarse-to-fine", args.scheme);
     o.scheme = *scheme;
-    std::tie(o.view.yawDegrees, o.view.pitchDegrees) = parseAngles(args.view, "--view");
-    std::tie(o.view.width, o.view.height) = parseImageSize(args.image);
-    o.view.zoom = args.zoom;
-    validateView(o.view);
+    o.view = parseViewOptions(args.view, args.image, args.zoom);
     o.tf = loadTransferFunction(args.tf);
     if (args.threads < 1 || args.threads > 64) fail("--threads {}: expected 1 to 64", args.threads);
     o.render.threads = args.threads;
@@ -123,11 +114,7 @@ int runView(const ViewArgs& args) {
     ViewSession session(std::move(o));
     session.start();
 
-    struct sigaction action {};
-    action.sa_handler = requestStop;
-    sigemptyset(&action.sa_mask);
-    sigaction(SIGINT, &action, nullptr);
-    sigaction(SIGTERM, &action, nullptr);
+    const std::atomic<bool>& stopRequested = stopOnSignals();
 
     using Clock = std::chrono::steady_clock;
     const Clock::time_point t0 = Clock::now();
