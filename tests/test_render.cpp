@@ -111,6 +111,51 @@ INSTANTIATE_TEST_SUITE_P(SchemesAndViews, ProgressiveInvariant,
                                            Case{Scheme::CoarseToFine, 0, 0},
                                            Case{Scheme::CoarseToFine, 30, 20}));
 
+TEST(Progressive, earlyTerminationAndOcclusionMoveAPixelByAtMostTheThreshold) {
+    // With early termination a part's rays stop on what the parts in front of it let through
+    // (and are not cast where that is below the threshold) and are redone when those parts let
+    // more through. Along a ray everything after the first stop weighs at most the threshold,
+    // so the image stays within it of the exact one-pass render, after every iteration.
+    // Checkered 4³ cubes of 0 and 255 and small blocks: coarse shells (averages of the cubes)
+    // are denser than the refined ones that replace them, so rays hidden early are uncovered.
+    Volume cubes = fovea::testing::seededVolume({120, 110, 100}, VoxelType::U8, 7);
+    size_t at = 0;
+    for (int64_t z = 0; z < 100; ++z)
+        for (int64_t y = 0; y < 110; ++y)
+            for (int64_t x = 0; x < 120; ++x)
+                cubes.voxels[at++] = ((x >> 2) + (y >> 2) + (z >> 2)) % 2 * 255;
+    auto p = prepare(cubes, Transform::Lifting, LayoutParams{4, 8, -1});
+    const Store store = Store::open(p->path);
+    const FoveaRequest fovea{{60, 55, 2}, 6};
+    const View view = makeView(30, 20, 96, 96);
+    for (Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine})
+        for (double threshold : {1.0 / 512, 0.05}) {
+            RenderOptions options;
+            options.terminationTransmittance = threshold;
+            LayeredVolume volume = makeLayeredVolume(store);
+            NodeCache cache(store);
+            ProgressiveRenderer renderer(testTf(), view, options);
+            ProgressiveRenderer exactRenderer(testTf(), view, exact());
+            renderer.setFovea(store.layout(), fovea);
+            exactRenderer.setFovea(store.layout(), fovea);
+            int64_t samples = 0, exactSamples = 0;
+            int iteration = 0;
+            for (const auto& keys : makeSchedule(store.layout(), fovea, scheme).iterations) {
+                ++iteration;
+                for (const NodeKey& key : keys) cache.insertFromStore(store, key, &volume);
+                const Image& image = renderer.update(volume);
+                exactRenderer.update(volume);
+                samples += renderer.lastUpdate().render.samples;
+                exactSamples += exactRenderer.lastUpdate().render.samples;
+                EXPECT_LE(maxChannelDifference(image, renderHeld(volume, view)), threshold + 1e-5)
+                    << schemeName(scheme) << ", threshold " << threshold << ", iteration "
+                    << iteration;
+            }
+            // Not vacuous: rays did stop early.
+            EXPECT_LT(samples, exactSamples) << schemeName(scheme) << ", threshold " << threshold;
+        }
+}
+
 TEST(ShearWarp, everyNodeOfLosslessStoreRendersAsTheOriginalVolume) {
     auto p = prepare(fovea::testing::seededVolume({45, 38, 33}, VoxelType::U16, 3));
     const Store store = Store::open(p->path);

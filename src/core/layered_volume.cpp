@@ -103,6 +103,7 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     const size_t cells = static_cast<size_t>(voxelCount(cellGrid_));
     cells_.assign(cells, nullptr);
     generations_.assign(cells, 0);
+    cellDirty_.assign(cells, 0);
     for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
     const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
     brickBins_.assign(bricks, kEmptyBrick);
@@ -157,98 +158,132 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
         first[a] = tile->origin[a] >> cellShift_;
         last[a] = std::min(cellGrid_[a], (tile->origin[a] + reach + cellSide_ - 1) >> cellShift_);
     }
-    Dims changedFirst = last, changedLast = first;
     for (int64_t cz = first[2]; cz < last[2]; ++cz)
         for (int64_t cy = first[1]; cy < last[1]; ++cy)
             for (int64_t cx = first[0]; cx < last[0]; ++cx) {
                 const size_t c = static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx);
                 if (cells_[c] && cells_[c]->layer >= tile->layer) continue;
-                const int64_t at[3] = {cx, cy, cz};
-                for (int a = 0; a < 3; ++a) {
-                    changedFirst[a] = std::min(changedFirst[a], at[a]);
-                    changedLast[a] = std::max(changedLast[a], at[a] + 1);
-                }
                 cells_[c] = tile;
                 generations_[c] = nextGeneration_++;
+                if (!cellDirty_[c]) {
+                    cellDirty_[c] = 1;
+                    dirtyCells_.push_back(static_cast<int64_t>(c));
+                }
             }
-    if (changedFirst[0] >= changedLast[0]) return;
-    const bool none = dirtyFirst_[0] >= dirtyLast_[0];
-    for (int a = 0; a < 3; ++a) {
-        dirtyFirst_[a] = none ? changedFirst[a] : std::min(dirtyFirst_[a], changedFirst[a]);
-        dirtyLast_[a] = none ? changedLast[a] : std::max(dirtyLast_[a], changedLast[a]);
-    }
 }
 
 const std::vector<uint32_t>& LayeredVolume::brickBins() const {
     const std::lock_guard lock(bricksLock_.mutex);
-    if (dirtyFirst_[0] < dirtyLast_[0]) {
-        updateBricks(dirtyFirst_, dirtyLast_);
-        dirtyFirst_ = dirtyLast_ = {0, 0, 0};
+    if (!dirtyCells_.empty()) {
+        updateBricks();
+        for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
+        dirtyCells_.clear();
     }
     return brickBins_;
 }
 
-void LayeredVolume::updateBricks(const Dims& first, const Dims& last) const {
+void LayeredVolume::updateBricks() const {
     constexpr int64_t side = int64_t{1} << kBrickShift;
     const Dims& dims = layout_.dims();
-    // The bricks over the cells, and the ones just before them, whose + border the cells hold.
-    Dims b0{}, b1{};
-    for (int a = 0; a < 3; ++a) {
-        b0[a] = std::max<int64_t>(0, (first[a] << (cellShift_ - kBrickShift)) - 1);
-        b1[a] = std::min({brickGrid_[a], last[a] << (cellShift_ - kBrickShift),
-                          (dims[a] + side - 1) >> kBrickShift});
-        if (b0[a] >= b1[a]) return;
+    const int perCell = cellShift_ - kBrickShift; // bricks per cell: 2^perCell per axis
+    Dims bEnd{};
+    for (int a = 0; a < 3; ++a)
+        bEnd[a] = std::min(brickGrid_[a], (dims[a] + side - 1) >> kBrickShift);
+    // Each brick once, however many of the cells it reads changed.
+    if (++brickStamp_ == 0) {
+        std::fill(brickStamps_.begin(), brickStamps_.end(), 0);
+        brickStamp_ = 1;
     }
+    if (brickStamps_.size() != brickBins_.size()) brickStamps_.assign(brickBins_.size(), 0);
     constexpr float inf = std::numeric_limits<float>::infinity();
     const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
-    for (int64_t bz = b0[2]; bz < b1[2]; ++bz)
-        for (int64_t by = b0[1]; by < b1[1]; ++by)
-            for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
-                // The voxels a sample in this brick reads: the brick and one more on + sides.
-                const int64_t lo[3] = {bx * side, by * side, bz * side};
-                int64_t hi[3]; // inclusive
-                const int64_t bc[3] = {bx, by, bz};
-                for (int a = 0; a < 3; ++a) hi[a] = std::min((bc[a] + 1) * side, dims[a] - 1);
-                float l = inf, h = -inf;
-                // Each tile is read at its own resolution: a coarse tile gives a brick one or
-                // two values, not 125.
-                for (int64_t cz = lo[2] >> cellShift_; cz <= hi[2] >> cellShift_; ++cz)
-                    for (int64_t cy = lo[1] >> cellShift_; cy <= hi[1] >> cellShift_; ++cy)
-                        for (int64_t cx = lo[0] >> cellShift_; cx <= hi[0] >> cellShift_; ++cx) {
-                            const Tile* t = cellTile(cx, cy, cz);
-                            if (!t) continue; // not held: samples reading it are skipped
-                            const int64_t c[3] = {cx, cy, cz};
-                            int64_t t0[3], t1[3];
-                            for (int a = 0; a < 3; ++a) {
-                                const int64_t c0 = c[a] << cellShift_;
-                                const int64_t c1 = c0 + cellSide_ - 1;
-                                t0[a] = (std::max(lo[a], c0) - t->origin[a]) >> t->shift;
-                                t1[a] = (std::min(hi[a], c1) - t->origin[a]) >> t->shift;
-                            }
-                            const int64_t n = t->side;
-                            for (int64_t z = t0[2]; z <= t1[2]; ++z)
-                                for (int64_t y = t0[1]; y <= t1[1]; ++y) {
-                                    const float* row = t->values.data() + (z * n + y) * n;
-                                    for (int64_t x = t0[0]; x <= t1[0]; ++x) {
-                                        l = row[x] < l ? row[x] : l;
-                                        h = row[x] > h ? row[x] : h;
-                                    }
-                                }
+    for (int64_t cell : dirtyCells_) {
+        const int64_t c[3] = {cell % cellGrid_[0], cell / cellGrid_[0] % cellGrid_[1],
+                              cell / (cellGrid_[0] * cellGrid_[1])};
+        // The bricks over the cell, and the ones just before it, whose + border the cell holds.
+        int64_t b0[3], b1[3];
+        bool none = false;
+        for (int a = 0; a < 3; ++a) {
+            b0[a] = std::max<int64_t>(0, (c[a] << perCell) - 1);
+            b1[a] = std::min(bEnd[a], (c[a] + 1) << perCell);
+            none |= b0[a] >= b1[a];
+        }
+        if (none) continue;
+        for (int64_t bz = b0[2]; bz < b1[2]; ++bz)
+            for (int64_t by = b0[1]; by < b1[1]; ++by)
+                for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
+                    const size_t idx =
+                        static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
+                    if (brickStamps_[idx] == brickStamp_) continue;
+                    brickStamps_[idx] = brickStamp_;
+                    // The voxels a sample in this brick reads: the brick and one more on + sides.
+                    const int64_t bc[3] = {bx, by, bz};
+                    int64_t lo[3], hi[3]; // inclusive
+                    int64_t clo[3], chi[3];
+                    for (int a = 0; a < 3; ++a) {
+                        lo[a] = bc[a] * side;
+                        hi[a] = std::min((bc[a] + 1) * side, dims[a] - 1);
+                        clo[a] = lo[a] >> cellShift_;
+                        chi[a] = hi[a] >> cellShift_;
+                    }
+                    float l = inf, h = -inf;
+                    // Each tile is read at its own resolution: a coarse tile gives a brick one
+                    // or two values, not 125. Where every cell read holds the same tile (inside
+                    // a cell, or inside a coarse tile spanning several) it is one box of it.
+                    const Tile* t0 = cellTile(clo[0], clo[1], clo[2]);
+                    bool oneTile = true;
+                    for (int64_t cz = clo[2]; cz <= chi[2] && oneTile; ++cz)
+                        for (int64_t cy = clo[1]; cy <= chi[1] && oneTile; ++cy)
+                            for (int64_t cx = clo[0]; cx <= chi[0] && oneTile; ++cx)
+                                oneTile = cellTile(cx, cy, cz) == t0;
+                    auto scan = [&](const Tile& t, const int64_t r0[3], const int64_t r1[3]) {
+                        int64_t t0i[3], t1i[3];
+                        for (int a = 0; a < 3; ++a) {
+                            t0i[a] = (r0[a] - t.origin[a]) >> t.shift;
+                            t1i[a] = (r1[a] - t.origin[a]) >> t.shift;
                         }
-                const size_t idx =
-                    static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
-                brickBins_[idx] =
-                    l <= h ? static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
-                                 static_cast<uint32_t>(ClassifyTable::binOf(h, binning)) << 16
-                           : kEmptyBrick;
-            }
+                        const int64_t n = t.side;
+                        for (int64_t z = t0i[2]; z <= t1i[2]; ++z)
+                            for (int64_t y = t0i[1]; y <= t1i[1]; ++y) {
+                                const float* row = t.values.data() + (z * n + y) * n;
+                                for (int64_t x = t0i[0]; x <= t1i[0]; ++x) {
+                                    l = row[x] < l ? row[x] : l;
+                                    h = row[x] > h ? row[x] : h;
+                                }
+                            }
+                    };
+                    if (oneTile) {
+                        if (t0) scan(*t0, lo, hi);
+                    } else {
+                        for (int64_t cz = clo[2]; cz <= chi[2]; ++cz)
+                            for (int64_t cy = clo[1]; cy <= chi[1]; ++cy)
+                                for (int64_t cx = clo[0]; cx <= chi[0]; ++cx) {
+                                    const Tile* t = cellTile(cx, cy, cz);
+                                    if (!t) continue; // not held: samples reading it are skipped
+                                    const int64_t cc[3] = {cx, cy, cz};
+                                    int64_t r0[3], r1[3];
+                                    for (int a = 0; a < 3; ++a) {
+                                        r0[a] = std::max(lo[a], cc[a] << cellShift_);
+                                        r1[a] =
+                                            std::min(hi[a], (cc[a] << cellShift_) + cellSide_ - 1);
+                                    }
+                                    scan(*t, r0, r1);
+                                }
+                    }
+                    brickBins_[idx] =
+                        l <= h ? static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
+                                     static_cast<uint32_t>(ClassifyTable::binOf(h, binning)) << 16
+                               : kEmptyBrick;
+                }
+    }
 }
 
 void LayeredVolume::clear() {
     std::fill(cells_.begin(), cells_.end(), nullptr);
     for (auto& g : generations_) g = nextGeneration_++;
     std::fill(brickBins_.begin(), brickBins_.end(), kEmptyBrick);
-    dirtyFirst_ = dirtyLast_ = {0, 0, 0};
+    for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
+    dirtyCells_.clear();
 }
 
 float LayeredVolume::value(int64_t x, int64_t y, int64_t z) const {

@@ -103,8 +103,8 @@ public:
     Volume holdAtFullResolution() const;
 
 private:
-    // Recomputes the bricks whose reads fall in the cells [first, last).
-    void updateBricks(const Dims& first, const Dims& last) const;
+    // Recomputes the bricks whose reads fall in the cells placed since the last time.
+    void updateBricks() const;
 
     Layout layout_;
     VolumeInfo info_;
@@ -116,7 +116,12 @@ private:
     std::vector<uint64_t> generations_;
     Dims brickGrid_{0, 0, 0};
     mutable std::vector<uint32_t> brickBins_;
-    mutable Dims dirtyFirst_{0, 0, 0}, dirtyLast_{0, 0, 0}; // cells placed since; empty if none
+    // The cells placed since the bricks were last brought up to date (each once), not their
+    // bounding box: a shell's worth of changes around a fovea is not the volume.
+    mutable std::vector<uint8_t> cellDirty_;
+    mutable std::vector<int64_t> dirtyCells_;
+    mutable std::vector<uint32_t> brickStamps_; // per brick, the update that last redid it
+    mutable uint32_t brickStamp_ = 0;
     struct Lock { // a mutex that copies and moves as a fresh one
         std::mutex mutex;
         Lock() = default;

@@ -81,6 +81,28 @@ Box unread(const Box& inner, const Box& outer, int principalAxis) {
     return r;
 }
 
+// a less b as up to six boxes (they overlap): along each axis, a's slab below b and above it.
+template <typename F> void eachBoxOfDifference(const Box& a, const Box& b, F&& f) {
+    if (!intersects(a, b)) {
+        f(a);
+        return;
+    }
+    for (int i = 0; i < 3; ++i) {
+        const int64_t aEnd = a.origin[i] + a.size[i], bEnd = b.origin[i] + b.size[i];
+        if (a.origin[i] < b.origin[i]) {
+            Box r = a;
+            r.size[i] = b.origin[i] - a.origin[i];
+            f(r);
+        }
+        if (aEnd > bEnd) {
+            Box r = a;
+            r.origin[i] = bEnd;
+            r.size[i] = aEnd - bEnd;
+            f(r);
+        }
+    }
+}
+
 bool sameBox(const Box& a, const Box& b) {
     return a.origin == b.origin && a.size == b.size;
 }
@@ -101,19 +123,16 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     const size_t parts = static_cast<size_t>(L + 1);
     if (volume_ != &volume || front_.size() != parts) all_ = true;
     volume_ = &volume;
-
-    // Which parts read changed data. A part reads its own samples' voxels (inside its outer
-    // box) and, at the border with the next box inward, that box's outermost voxels; so a
-    // change touches part i unless it lies outside S_i or deep inside S_{i+1}.
-    std::vector<uint8_t> dirty(parts, all_ ? 1 : 0);
     const Dims& g = volume.cellGrid();
     const size_t cells = static_cast<size_t>(voxelCount(g));
     if (seen_.size() != cells) {
         seen_.assign(cells, 0);
-        std::fill(dirty.begin(), dirty.end(), 1);
+        all_ = true;
     }
-    const ShearWarp sw(volume, tf_, view_, options_);
-    const int axis = sw.principalAxis();
+
+    std::vector<uint8_t> dirty(parts, all_ ? 1 : 0);
+    // The cells that changed, as runs along x (so a whole slab of changes is a few boxes).
+    changed_.clear();
     const int64_t cs = volume.cellSide();
     for (int64_t cz = 0; cz < g[2]; ++cz)
         for (int64_t cy = 0; cy < g[1]; ++cy)
@@ -122,16 +141,71 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 const uint64_t gen = volume.cellGeneration(cx, cy, cz);
                 if (gen == seen_[c]) continue;
                 seen_[c] = gen;
-                const Box changed{{cx * cs, cy * cs, cz * cs}, {cs, cs, cs}};
-                for (int i = 0; i <= L; ++i) {
-                    const Box& s = shells_[static_cast<size_t>(i)];
-                    if (!intersects(changed, s)) continue;
-                    if (i < L && inside(intersection(changed, s),
-                                        unread(shells_[static_cast<size_t>(i + 1)], s, axis)))
+                if (!changed_.empty()) {
+                    Box& last = changed_.back();
+                    if (last.origin[1] == cy * cs && last.origin[2] == cz * cs &&
+                        last.origin[0] + last.size[0] == cx * cs) {
+                        last.size[0] += cs;
                         continue;
-                    dirty[static_cast<size_t>(i)] = 1;
+                    }
                 }
+                changed_.push_back(Box{{cx * cs, cy * cs, cz * cs}, {cs, cs, cs}});
             }
+    if (!all_ && changed_.empty()) {
+        // Nothing has changed: the image stands (no table, no bricks, no warp).
+        stats_ = {};
+        stats_.partsTotal = 2 * L + 1;
+        stats_.shellRedone.assign(parts, 0);
+        return image_;
+    }
+    const ShearWarp sw(volume, tf_, view_, options_);
+    const int axis = sw.principalAxis();
+    // Occlusion: parts are rendered from the outside in, each given what the front images of
+    // the parts around it let through, so a ray hidden behind them stops early or is not cast.
+    // A ray cut short that way is redone once they let more through.
+    const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
+    const size_t pixels = static_cast<size_t>(w) * static_cast<size_t>(h);
+    const bool occlude = options_.terminationTransmittance > 0 && sw.mode() != RenderMode::Mip;
+    if (occlude) {
+        transmit_.assign(pixels, 1.0f);
+        cut_.resize(parts);
+        used_.resize(parts);
+        stops_.resize(parts);
+        for (size_t p = 0; p < parts; ++p)
+            if (all_ || cut_[p].width != w || cut_[p].height != h || used_[p].size() != pixels ||
+                stops_[p].size() != pixels) {
+                cut_[p].reset(w, h);
+                used_[p].assign(pixels, 1.0f);
+                stops_[p].assign(pixels, kStopsNever);
+            }
+    }
+    // Which parts read changed data. A part reads its own samples' voxels (inside its outer
+    // box) and, at the border with the next box inward, that box's outermost voxels; so a
+    // change touches part i unless it lies outside S_i or deep inside S_{i+1}. The rays to
+    // redo are those whose samples can read what it touches, less (with termination) those that
+    // stopped before the change's first slice: they would stop there again.
+    const std::vector<int32_t>* noStops = nullptr;
+    masks_.resize(parts);
+    for (RayMask& mask : masks_) mask.reset(sw.intermediateWidth(), sw.intermediateHeight());
+    if (!all_)
+        for (int i = 0; i <= L; ++i) {
+            const size_t p = static_cast<size_t>(i);
+            const Box& s = shells_[p];
+            RayMask& mask = masks_[p];
+            const Box skip = i < L ? unread(shells_[p + 1], s, axis) : Box{};
+            for (const Box& changed : changed_) {
+                if (!intersects(changed, s)) continue;
+                const Box read = intersection(changed, s);
+                if (i < L && inside(read, skip)) continue;
+                const std::vector<int32_t>* stops = occlude ? &stops_[p] : noStops;
+                if (i < L)
+                    eachBoxOfDifference(read, skip,
+                                        [&](const Box& b) { sw.markReads(b, mask, stops); });
+                else
+                    sw.markReads(read, mask, stops);
+            }
+            dirty[p] = mask.any ? 1 : 0;
+        }
 
     if (all_) {
         // Keep the images' memory (first touches of fresh pages are slow): clear them instead.
@@ -139,7 +213,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         back_.resize(parts);
         for (size_t p = 0; p < parts; ++p)
             for (Image* im : {&front_[p], &back_[p]}) {
-                if (im->width() == sw.intermediateWidth() && im->height() == sw.intermediateHeight())
+                if (im->width() == sw.intermediateWidth() &&
+                    im->height() == sw.intermediateHeight())
                     im->clear();
                 else
                     *im = Image();
@@ -147,40 +222,146 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     }
     stats_ = {};
     stats_.partsTotal = 2 * L + 1;
-    stats_.shellRedone = dirty;
+    bool frontChanged = false; // some part's front image has been redone this update
     for (int i = 0; i <= L; ++i) {
         const size_t p = static_cast<size_t>(i);
-        if (!dirty[p]) continue;
         const Box* inner = i < L ? &shells_[p + 1] : nullptr;
-        if (inner && sameBox(*inner, shells_[p])) {
+        const bool empty = inner && sameBox(*inner, shells_[p]);
+        if (occlude && !all_ && frontChanged && !empty) {
+            // The rays cut short here that now see more of this part than when they were cast.
+            RayMask& mask = masks_[p];
+            const RayMask& cut = cut_[p];
+            for (int v = 0; v < h; ++v) {
+                const uint64_t* c = cut.row(v);
+                uint64_t* m = mask.bits.data() + static_cast<size_t>(v) * mask.words;
+                for (int64_t q = 0; q < cut.words; ++q)
+                    for (uint64_t bits = c[q] & ~m[q]; bits; bits &= bits - 1) {
+                        const int64_t u = q * 64 + __builtin_ctzll(bits);
+                        const size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(u);
+                        if (transmit_[at] > used_[p][at]) {
+                            m[q] |= uint64_t{1} << (u & 63);
+                            mask.any = true;
+                            dirty[p] = 1;
+                        }
+                    }
+            }
+        }
+        if (dirty[p] && !empty) {
+            PartRender part;
+            part.rays = all_ ? nullptr : &masks_[p];
+            if (occlude) {
+                part.transmit = &transmit_;
+                part.cut = &cut_[p];
+                part.stops = &stops_[p];
+                // Remember what the parts in front let through when each ray was cast.
+                std::vector<float>& used = used_[p];
+                if (all_) {
+                    used = transmit_;
+                } else {
+                    const RayMask& mask = masks_[p];
+                    for (int v = 0; v < h; ++v) {
+                        const uint64_t* m = mask.row(v);
+                        for (int64_t q = 0; q < mask.words; ++q)
+                            for (uint64_t bits = m[q]; bits; bits &= bits - 1) {
+                                const size_t at =
+                                    static_cast<size_t>(v) * w +
+                                    static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
+                                used[at] = transmit_[at];
+                            }
+                    }
+                }
+            }
+            stats_.render.add(sw.renderShell(shells_[p], inner, front_[p], back_[p], part));
+            stats_.partsRendered += inner ? 2 : 1;
+            frontChanged = true;
+        }
+        if (occlude && !empty && i < L) {
+            const Rgba* f = front_[p].pixels().data();
+            for (size_t at = 0; at < pixels; ++at) transmit_[at] *= 1.0f - f[at].a;
+        }
+        if (!dirty[p]) continue;
+        if (empty) {
             // An empty shell (the ROI reached the layer's border): no samples, nothing to cast.
             for (Image* im : {&front_[p], &back_[p]}) {
-                if (im->width() != sw.intermediateWidth() || im->height() != sw.intermediateHeight())
+                if (im->width() != sw.intermediateWidth() ||
+                    im->height() != sw.intermediateHeight())
                     *im = Image(sw.intermediateWidth(), sw.intermediateHeight());
                 else
                     im->clear();
             }
             continue;
         }
-        stats_.render.add(sw.renderShell(shells_[p], inner, front_[p], back_[p]));
-        stats_.partsRendered += inner ? 2 : 1;
     }
+    stats_.shellRedone = dirty;
+    const bool full = all_;
     all_ = false;
 
-    // F_0 over ... over F_{L-1} over I over B_{L-1} ... over B_0, inside out.
-    composed_ = front_[static_cast<size_t>(L)];
+    // F_0 over ... over F_{L-1} over I over B_{L-1} ... over B_0, inside out; after a partial
+    // update only over the window of the rays redone (pixel by pixel the same operations, so
+    // the same image), and only the view's pixels that read it are warped again.
     const bool mip = sw.mode() == RenderMode::Mip;
-    for (int i = L - 1; i >= 0; --i) {
-        const size_t p = static_cast<size_t>(i);
-        if (mip) {
-            composeMax(composed_, front_[p]);
-            composeMax(composed_, back_[p]);
-        } else {
-            composeUnder(composed_, front_[p]);
-            composeOver(composed_, back_[p]);
+    if (full) {
+        composed_ = front_[static_cast<size_t>(L)];
+        for (int i = L - 1; i >= 0; --i) {
+            const size_t p = static_cast<size_t>(i);
+            // An empty shell's images are transparent: composing them changes nothing.
+            if (sameBox(shells_[p + 1], shells_[p])) continue;
+            if (mip) {
+                composeMax(composed_, front_[p]);
+                composeMax(composed_, back_[p]);
+            } else {
+                composeUnder(composed_, front_[p]);
+                composeOver(composed_, back_[p]);
+            }
+        }
+        sw.warp(composed_, image_);
+        return image_;
+    }
+    PixelWindow window{w, h, 0, 0};
+    for (size_t p = 0; p < parts; ++p) {
+        if (!dirty[p]) continue;
+        const RayMask& mask = masks_[p];
+        for (int v = 0; v < h; ++v) {
+            const uint64_t* row = mask.row(v);
+            for (int64_t q = 0; q < mask.words; ++q) {
+                if (!row[q]) continue;
+                const int lo = static_cast<int>(q * 64) + __builtin_ctzll(row[q]);
+                window.x0 = std::min(window.x0, lo);
+                window.y0 = std::min(window.y0, v);
+                window.y1 = std::max(window.y1, v + 1);
+                break;
+            }
+            for (int64_t q = mask.words - 1; q >= 0; --q) {
+                if (!row[q]) continue;
+                window.x1 =
+                    std::max(window.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(row[q]));
+                break;
+            }
         }
     }
-    sw.warp(composed_, image_);
+    if (window.empty()) return image_;
+    std::vector<size_t> shown; // the shells with samples, inside out
+    for (int i = L - 1; i >= 0; --i)
+        if (!sameBox(shells_[static_cast<size_t>(i) + 1], shells_[static_cast<size_t>(i)]))
+            shown.push_back(static_cast<size_t>(i));
+    for (int v = window.y0; v < window.y1; ++v)
+        for (int u = window.x0; u < window.x1; ++u) {
+            Rgba c = front_[static_cast<size_t>(L)].at(u, v);
+            for (const size_t p : shown) {
+                const Rgba& f = front_[p].at(u, v);
+                const Rgba& b = back_[p].at(u, v);
+                if (mip) {
+                    c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
+                         std::max(c.a, f.a)};
+                    c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
+                         std::max(c.a, b.a)};
+                } else {
+                    c = over(over(f, c), b);
+                }
+            }
+            composed_.at(u, v) = c;
+        }
+    sw.warp(composed_, image_, &window);
     return image_;
 }
 

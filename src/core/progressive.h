@@ -21,8 +21,11 @@ std::vector<Box> shellBoxes(const Layout& layout, const FoveaRequest& request);
 // and a back image (its samples before and after the ray meets the next box inward), S_L keeps
 // one inner image, and the view is F_0 over ... over F_{L-1} over I over B_{L-1} over ... B_0.
 // An update re-renders only the parts whose held data (within a cell of their border) changed
-// since the last one, so its cost follows the nodes that arrived, not the volume. Because samples
-// are split by position, the composed image equals a one-pass render of the same held volume.
+// since the last one, and in them only the rays that can read a changed voxel, so its cost
+// follows the nodes that arrived, not the volume. Because samples are split by position, the
+// composed image equals a one-pass render of the same held volume. With early termination the
+// parts are rendered from the outside in and a ray stops on what the parts in front of it let
+// through (docs/rendering.md, "Occlusion"); the image then moves by at most the threshold.
 class ProgressiveRenderer {
 public:
     ProgressiveRenderer(const TransferFunction& tf, const View& view,
@@ -54,6 +57,15 @@ private:
     // Per shell i < L: front and back; for L: inner in front_[L].
     std::vector<Image> front_, back_;
     std::vector<uint64_t> seen_; // cell generations at the last update
+    std::vector<Box> changed_;   // boxes of cells whose generation changed, this update
+    std::vector<RayMask> masks_; // per part, the rays this update redoes
+    // Occlusion (with early termination): per pixel, what the front images of the parts outside
+    // the one being rendered let through; per part, the rays that cut short and what was let
+    // through when each ray was last cast.
+    std::vector<float> transmit_;
+    std::vector<RayMask> cut_;
+    std::vector<std::vector<float>> used_;
+    std::vector<std::vector<int32_t>> stops_; // per part, PartRender::stops of its rays
     const LayeredVolume* volume_ = nullptr;
     bool all_ = true; // everything must be redone
     Image composed_, image_;

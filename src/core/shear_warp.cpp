@@ -3,9 +3,11 @@
 #include "error.h"
 
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <system_error>
 #include <thread>
@@ -39,12 +41,91 @@ template <typename T> void giveBuffer(std::vector<T>& v) {
     const std::lock_guard lock(p.mutex);
     if (p.free.size() < 8) p.free.push_back(std::move(v));
 }
+
+// Per normal code: the factor on the colour, then the specular term, for the light and inverse
+// squared spacing in `key` (lx, ly, lz over the spacing; 1 / spacing²). Code 0 (no gradient) and
+// codes decodeNormal refuses leave the colour as it is. The last table is kept: successive frames
+// of one view (progressive updates) light alike, and 512 KiB made afresh per frame cost more
+// than many a progressive update.
+std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 6>& key) {
+    static std::mutex mutex;
+    static std::array<float, 6> lastKey{};
+    static std::shared_ptr<const std::vector<float>> last;
+    {
+        const std::lock_guard lock(mutex);
+        if (last && lastKey == key) return last;
+    }
+    auto table = std::make_shared<std::vector<float>>(2 * 65536, 0.0f);
+    std::vector<float>& t = *table;
+    for (size_t c = 0; c < 65536; ++c) t[2 * c] = 1.0f;
+    const auto [lx, ly, lz, wx, wy, wz] = key;
+    for (int qx = 1; qx < 256; ++qx) {
+        const float ox = static_cast<float>(qx - 1) / 127 - 1;
+        float* row = t.data() + 2 * (qx << 8);
+        for (int qy = 1; qy < 256; ++qy) {
+            const float oy = static_cast<float>(qy - 1) / 127 - 1;
+            const float z = 1 - std::fabs(ox) - std::fabs(oy);
+            const bool fold = z < 0;
+            const float x = fold ? (1 - std::fabs(oy)) * (ox < 0 ? -1.0f : 1.0f) : ox;
+            const float y = fold ? (1 - std::fabs(ox)) * (oy < 0 ? -1.0f : 1.0f) : oy;
+            const float c = std::min(1.0f, std::fabs(x * lx + y * ly + z * lz) /
+                                               std::sqrt(x * x * wx + y * y * wy + z * z * wz));
+            const float c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
+            static_assert(kShadeShininess == 20, "the power below is c^20");
+            row[2 * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
+            row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
+        }
+    }
+    const std::lock_guard lock(mutex);
+    lastKey = key;
+    last = std::move(table);
+    return last;
+}
+
+// The classify table for these arguments; the last one is kept, as the shading table is:
+// successive frames of one view and transfer function classify alike, and 4096 entries with
+// their logarithms made afresh cost a progressive update a good part of its time.
+std::shared_ptr<const ClassifyTable> classifyTableFor(const TransferFunction& tf,
+                                                      const VolumeInfo& info, double valueMin,
+                                                      double valueMax, double stepMm,
+                                                      double referenceMm) {
+    struct Key {
+        TransferFunction tf;
+        double scale = 0, offset = 0, valueMin = 0, valueMax = 0, stepMm = 0, referenceMm = 0;
+        bool operator==(const Key& o) const {
+            if (tf.units != o.tf.units || tf.mode != o.tf.mode ||
+                tf.points.size() != o.tf.points.size() || scale != o.scale || offset != o.offset ||
+                valueMin != o.valueMin || valueMax != o.valueMax || stepMm != o.stepMm ||
+                referenceMm != o.referenceMm)
+                return false;
+            for (size_t i = 0; i < tf.points.size(); ++i) {
+                const auto &a = tf.points[i], &b = o.tf.points[i];
+                if (a.value != b.value || a.r != b.r || a.g != b.g || a.b != b.b || a.a != b.a)
+                    return false;
+            }
+            return true;
+        }
+    };
+    static std::mutex mutex;
+    static Key lastKey;
+    static std::shared_ptr<const ClassifyTable> last;
+    Key key{tf, info.scale, info.offset, valueMin, valueMax, stepMm, referenceMm};
+    {
+        const std::lock_guard lock(mutex);
+        if (last && lastKey == key) return last;
+    }
+    auto table =
+        std::make_shared<const ClassifyTable>(tf, info, valueMin, valueMax, stepMm, referenceMm);
+    const std::lock_guard lock(mutex);
+    lastKey = std::move(key);
+    last = std::move(table);
+    return last;
+}
 } // namespace
 
 ShearWarp::~ShearWarp() {
     giveBuffer(cells_);
     giveBuffer(visible_);
-    giveBuffer(shadeTable_);
 }
 
 ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
@@ -68,8 +149,8 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
 
     // Consecutive samples of a ray are one slice apart: 1 / |d_k| mm.
     const double stepMm = 1.0 / std::fabs(d[principal]);
-    table_ = ClassifyTable(tf, volume.info(), volume.valueMin(), volume.valueMax(), stepMm,
-                           cam.referenceMm);
+    tableRef_ = classifyTableFor(tf, volume.info(), volume.valueMin(), volume.valueMax(), stepMm,
+                                 cam.referenceMm);
 
     // Intermediate image: every (i - si·k, j - sj·k) of the domain, one pixel per voxel.
     const double spanU = -si_ * static_cast<double>(n_[2] - 1);
@@ -112,7 +193,7 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
 
     auto makeShadeTable = [&] {
         // A headlight: the light comes from the viewer, so the halfway vector is the light itself.
-        if (tf.shading && table_.mode() == RenderMode::EmissionAbsorption) {
+        if (tf.shading && tableRef_->mode() == RenderMode::EmissionAbsorption) {
             shade_ = true;
             const Spacing& sp = volume.info().spacing;
             double l[3], len = 0;
@@ -122,38 +203,15 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             }
             len = std::sqrt(len);
             for (double& c : l) c /= len;
-            // Per code: the factor on the colour, then the specular term; code 0 (no gradient) and
-            // codes decodeNormal refuses leave the colour as it is.
-            shadeTable_ = takeBuffer<float>();
-            shadeTable_.assign(2 * 65536, 0.0f);
-            for (size_t c = 0; c < 65536; ++c) shadeTable_[2 * c] = 1.0f;
             // |n·l| for every code, n in mm: the octahedral vector (decodeNormal before its
             // normalization, which cancels) over the spacing. In float and without branches, so
-            // that the 65536 entries cost little per frame.
-            const float lx = static_cast<float>(l[0] / sp[0]),
-                        ly = static_cast<float>(l[1] / sp[1]),
-                        lz = static_cast<float>(l[2] / sp[2]);
-            const float wx = static_cast<float>(1 / (sp[0] * sp[0])),
-                        wy = static_cast<float>(1 / (sp[1] * sp[1])),
-                        wz = static_cast<float>(1 / (sp[2] * sp[2]));
-            for (int qx = 1; qx < 256; ++qx) {
-                const float ox = static_cast<float>(qx - 1) / 127 - 1;
-                float* row = shadeTable_.data() + 2 * (qx << 8);
-                for (int qy = 1; qy < 256; ++qy) {
-                    const float oy = static_cast<float>(qy - 1) / 127 - 1;
-                    const float z = 1 - std::fabs(ox) - std::fabs(oy);
-                    const bool fold = z < 0;
-                    const float x = fold ? (1 - std::fabs(oy)) * (ox < 0 ? -1.0f : 1.0f) : ox;
-                    const float y = fold ? (1 - std::fabs(ox)) * (oy < 0 ? -1.0f : 1.0f) : oy;
-                    const float c =
-                        std::min(1.0f, std::fabs(x * lx + y * ly + z * lz) /
-                                           std::sqrt(x * x * wx + y * y * wy + z * z * wz));
-                    const float c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
-                    static_assert(kShadeShininess == 20, "the power below is c^20");
-                    row[2 * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
-                    row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
-                }
-            }
+            // that the 65536 entries cost little when the view changes.
+            const std::array<float, 6> key = {
+                static_cast<float>(l[0] / sp[0]),        static_cast<float>(l[1] / sp[1]),
+                static_cast<float>(l[2] / sp[2]),        static_cast<float>(1 / (sp[0] * sp[0])),
+                static_cast<float>(1 / (sp[1] * sp[1])), static_cast<float>(1 / (sp[2] * sp[2]))};
+            shadeTableRef_ = shadeTableFor(key);
+            shadeTable_ = shadeTableRef_->data();
         }
     };
     // The shading table is made beside the bricks when a second thread may work.
@@ -223,7 +281,8 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                 const int first = static_cast<int>(bins & 0xffff),
                           last = static_cast<int>(bins >> 16);
                 // Without branches: which bricks show follows the data, not a pattern.
-                const bool shows = first <= last && (!skip || !table_.transparentBins(first, last));
+                const bool shows =
+                    first <= last && (!skip || !tableRef_->transparentBins(first, last));
                 const int64_t bit = bit0 + bx * bitStride[0];
                 if (bit >> 6 != word) {
                     if (bits) visible_[static_cast<size_t>(word)] |= bits;
@@ -303,9 +362,11 @@ inline int lowestBit(uint64_t m) {
 // still composites its own samples front to back, so the result is the ray-by-ray one.
 // Membership of a sample in a box depends only on its integer coordinates (i, j, k): the boxes
 // become, per slice, a span of u.
-template <bool kShade>
+template <bool kShade, bool kPerRay>
 void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner,
-                           Image& front, Image& back, RenderStats& stats) const {
+                           Image& front, Image& back, const PartRender& part,
+                           RenderStats& stats) const {
+    const RayMask* rays = part.rays;
     // Only rays within the outer box's projection can meet it.
     double uLo = std::numeric_limits<double>::max(), uHi = std::numeric_limits<double>::lowest();
     double vLo = uLo, vHi = uHi;
@@ -346,12 +407,16 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     if (inner) ranges(*inner, I);
 
     const LayeredVolume& vol = volume_;
-    const ClassifyTable& table = table_;
+    const ClassifyTable& table = *tableRef_;
     const bool mip = table.mode() == RenderMode::Mip;
     const Rgba* entries = &table.entry(0);
     const uint8_t* opaque = table.opaqueBins();
     // Counted locally: through the reference every store would have to reach memory.
     int64_t samples = 0, steps = 0;
+    // Closed-form runs already computed, by bin and length (key 0: empty; a run has length > 1).
+    constexpr int kRunCacheBits = 10;
+    std::vector<uint32_t> runKey(size_t{1} << kRunCacheBits, 0);
+    std::vector<Rgba> runValue(runKey.size());
     const float stopAlpha = static_cast<float>(1.0 - options_.terminationTransmittance);
     const bool terminate = options_.terminationTransmittance > 0 && !mip;
     const int cs = vol.cellShift();
@@ -369,6 +434,15 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     constexpr int kRows = kBandRows;
     const int64_t words = (u1 - u0 + 63) / 64;
     std::vector<uint64_t> goAll(static_cast<size_t>(kRows * words)), metAll(goAll.size());
+    // Per ray of the band, the opacity at which what it composites now can stop: stopAlpha for
+    // the ray alone, less where the parts in front (part.transmit) or its own front image already
+    // let little through.
+    std::vector<float> stopAll(static_cast<size_t>(kRows * words * 64), stopAlpha);
+    const float* transmit = part.transmit ? part.transmit->data() : nullptr;
+    const float stopTransmit = static_cast<float>(options_.terminationTransmittance);
+    RayMask* cutMask = part.cut;
+    int32_t* stopsAll = part.stops ? part.stops->data() : nullptr;
+    assert(kPerRay == (inner || transmit));
     struct Wake {
         int32_t row, u;
     };
@@ -376,29 +450,95 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     auto bitOf = [&](int64_t u) { return uint64_t{1} << ((u - u0) & 63); };
     auto wordOf = [&](int64_t u) { return static_cast<size_t>((u - u0) >> 6); };
 
+    // Rays asleep in a closed-form run, to be woken at a later slice.
+    int64_t asleep = 0;
     for (int band = firstBand; band * kRows < v1; band += bandStep) {
         const int vb = std::max(v0, band * kRows);
         const int rows = std::min(band * kRows + kRows, v1) - vb;
         if (rows <= 0) continue;
         int64_t hitLo[kRows], hitHi[kRows];
+        // The rays of each row this render redoes: all, or those of the mask. The others are
+        // never set going and never turned to the back image ("met"), so keep their pixels.
+        bool anyRay = false;
         for (int r = 0; r < rows; ++r) {
-            std::fill(&front.at(0, vb + r) + u0, &front.at(0, vb + r) + u1, Rgba{});
-            if (inner) std::fill(&back.at(0, vb + r) + u0, &back.at(0, vb + r) + u1, Rgba{});
+            uint64_t* go = goAll.data() + r * words;
+            uint64_t* met = metAll.data() + r * words;
+            for (int64_t q = 0; q < words; ++q) {
+                const int64_t base = u0 + 64 * q;
+                const uint64_t sel = (rays ? bitsAt(rays->row(vb + r), base) : ~uint64_t{0}) &
+                                     spanBits(base, u0, u1);
+                go[q] = sel;
+                met[q] = ~sel;
+                anyRay |= sel != 0;
+            }
+            Rgba* f = &front.at(0, vb + r);
+            Rgba* b = inner ? &back.at(0, vb + r) : nullptr;
+            float* stop = stopAll.data() + r * words * 64;
+            uint64_t* cutRow =
+                cutMask ? cutMask->bits.data() + static_cast<size_t>(vb + r) * cutMask->words
+                        : nullptr;
+            if (!transmit && !cutRow && inner) std::fill(stop, stop + words * 64, stopAlpha);
+            int32_t* stopsRow = stopsAll ? stopsAll + (vb + r) * int64_t{width_} : nullptr;
+            for (int64_t q = 0; stopsRow && q < words; ++q)
+                for (uint64_t m = go[q]; m; m &= m - 1)
+                    stopsRow[u0 + 64 * q + lowestBit(m)] = kStopsNever;
+            for (int64_t q = 0; (transmit || cutRow) && q < words; ++q)
+                for (uint64_t m = go[q]; m; m &= m - 1) {
+                    const int64_t u = u0 + 64 * q + lowestBit(m);
+                    if (cutRow) cutRow[u >> 6] &= ~(uint64_t{1} << (u & 63));
+                    const float tr = transmit ? transmit[(vb + r) * int64_t{width_} + u] : 1.0f;
+                    if (tr >= 1.0f) {
+                        stop[u - u0] = stopAlpha;
+                    } else if (terminate && tr <= stopTransmit) {
+                        // Hidden by the parts in front: not cast, its pixels transparent.
+                        if (stopsRow) stopsRow[u] = -1;
+                        go[q] &= ~(uint64_t{1} << (u - u0 - 64 * q));
+                        met[q] |= uint64_t{1} << (u - u0 - 64 * q);
+                        if (cutRow) cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+                        f[u] = Rgba{};
+                        if (b) b[u] = Rgba{};
+                    } else {
+                        stop[u - u0] = 1.0f - stopTransmit / tr;
+                    }
+                }
+            if (!rays) {
+                std::fill(f + u0, f + u1, Rgba{});
+                if (b) std::fill(b + u0, b + u1, Rgba{});
+            } else {
+                for (int64_t q = 0; q < words; ++q)
+                    for (uint64_t m = go[q]; m; m &= m - 1) {
+                        const int64_t u = u0 + 64 * q + lowestBit(m);
+                        f[u] = Rgba{};
+                        if (b) b[u] = Rgba{};
+                    }
+            }
             hitLo[r] = u1;
             hitHi[r] = u0;
         }
-        std::fill(goAll.begin(), goAll.end(), ~uint64_t{0});
-        std::fill(metAll.begin(), metAll.end(), 0);
+        if (!anyRay) continue;
         for (int64_t t = tA; t < tB; ++t) {
             auto& woken = wake[static_cast<size_t>(t)];
+            asleep -= static_cast<int64_t>(woken.size());
             for (const Wake& w : woken)
                 goAll[static_cast<size_t>(w.row * words) + wordOf(w.u)] |= bitOf(w.u);
             woken.clear();
+            // Every ray of the band done or asleep: on to the slice the next one wakes at, or
+            // done with the band. (A ray done in front of the inner box is not taken up there.)
+            bool going = false;
+            for (int64_t q = 0; q < rows * words && !going; ++q) going = goAll[q] != 0;
+            if (!going) {
+                if (asleep == 0) break;
+                int64_t next = t + 1;
+                while (wake[static_cast<size_t>(next)].empty()) ++next;
+                t = next - 1;
+                continue;
+            }
             const int64_t k = kOf(t);
             for (int r = 0; r < rows; ++r) {
                 const int v = vb + r;
                 uint64_t* go = goAll.data() + r * words;
                 uint64_t* met = metAll.data() + r * words;
+                const float* stopRow = stopAll.data() + r * words * 64;
                 Rgba* f = &front.at(0, v);
                 Rgba* b = inner ? &back.at(0, v) : nullptr;
                 const int64_t j0 = v + fJ[k];
@@ -416,8 +556,19 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                     ib = std::min(ub, I[0].hi - fi);
                     for (int64_t q = (ia - u0) >> 6; ia < ib && q <= (ib - 1 - u0) >> 6; ++q) {
                         const uint64_t m = spanBits(u0 + 64 * q, ia, ib);
-                        go[static_cast<size_t>(q)] |= m & ~met[static_cast<size_t>(q)];
+                        const uint64_t turn = m & ~met[static_cast<size_t>(q)];
+                        go[static_cast<size_t>(q)] |= turn;
                         met[static_cast<size_t>(q)] |= m;
+                        // Behind its own front image too: it lets through tr·(1 − front α).
+                        if (terminate)
+                            for (uint64_t w = turn; w; w &= w - 1) {
+                                const int64_t u = u0 + 64 * q + lowestBit(w);
+                                const float tr =
+                                    (transmit ? transmit[v * int64_t{width_} + u] : 1.0f) *
+                                    (1.0f - f[u].a);
+                                stopAll[static_cast<size_t>(r * words * 64 + (u - u0))] =
+                                    tr >= 1.0f ? stopAlpha : 1.0f - stopTransmit / tr;
+                            }
                     }
                 }
                 const size_t brickRow =
@@ -461,6 +612,10 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 };
                 int64_t cur = -1, lastIn = -1, border = -1;
                 Rows r1, r2;
+                // A coarse cell whose tile also holds the cell of row j1: up to coarseLast its
+                // samples read four values of that one tile.
+                const CellRef* coarse = nullptr;
+                int64_t coarseLast = -1;
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
                     uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
@@ -475,11 +630,20 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                         const int64_t ci = i0 >> cs;
                         if (ci != cur) {
                             cur = ci;
-                            lastIn = border = -1;
+                            lastIn = border = coarseLast = -1;
+                            coarse = nullptr;
                             if (rowsOf(ci, r1)) {
                                 lastIn = std::min((ci << cs) + cside - 2, ni - 2);
                                 if ((ci << cs) + cside < ni && rowsOf(ci + 1, r2))
                                     border = (ci << cs) + cside - 1;
+                            } else {
+                                const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
+                                const CellRef& cb =
+                                    cells_[static_cast<size_t>(rowCellB + ci * csI)];
+                                if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
+                                    coarse = &ca;
+                                    coarseLast = std::min((ci << cs) + cside - 2, ni - 2);
+                                }
                             }
                         }
                         float val;
@@ -507,14 +671,18 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                             // General: reads in other cells (maybe not held, maybe another
                             // tile or layer), clamped at the volume's border, or coarse.
                             const int64_t i1 = std::min(i0 + 1, ni - 1);
-                            const int64_t ck = (k >> cs) * csK;
-                            const CellRef& c00 = cells_[static_cast<size_t>(rowCell + ci * csI)];
-                            const CellRef& c10 =
-                                cells_[static_cast<size_t>(rowCell + (i1 >> cs) * csI)];
-                            const CellRef& c01 =
-                                cells_[static_cast<size_t>((j1 >> cs) * csJ + ck + ci * csI)];
-                            const CellRef& c11 = cells_[static_cast<size_t>((j1 >> cs) * csJ + ck +
-                                                                            (i1 >> cs) * csI)];
+                            const CellRef *p00 = coarse, *p10 = coarse, *p01 = coarse,
+                                          *p11 = coarse;
+                            if (i0 > coarseLast) {
+                                const int64_t ck = (k >> cs) * csK;
+                                p00 = &cells_[static_cast<size_t>(rowCell + ci * csI)];
+                                p10 = &cells_[static_cast<size_t>(rowCell + (i1 >> cs) * csI)];
+                                p01 =
+                                    &cells_[static_cast<size_t>((j1 >> cs) * csJ + ck + ci * csI)];
+                                p11 = &cells_[static_cast<size_t>((j1 >> cs) * csJ + ck +
+                                                                  (i1 >> cs) * csI)];
+                            }
+                            const CellRef &c00 = *p00, &c10 = *p10, &c01 = *p01, &c11 = *p11;
                             if (!c00.vals || !c10.vals || !c01.vals || !c11.vals) continue;
                             const int s = c00.s;
                             if (s > 0 && c00.vals == c10.vals && c00.vals == c01.vals &&
@@ -575,9 +743,25 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                             const float tr = 1.0f - acc.a;
                             acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
                                    acc.a + tr * e.a};
-                            done = terminate && acc.a >= stopAlpha;
+                            done = terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha);
                         } else if (opaque[bin] || mip) {
-                            Rgba e = count > 1 ? table.run(val, count) : entries[bin];
+                            Rgba e = entries[bin];
+                            if (count > 1) {
+                                // The closed form (two libm calls) once per value and length:
+                                // the rays over one coarse voxel take the same runs.
+                                const uint32_t key =
+                                    static_cast<uint32_t>(bin) << 8 | static_cast<uint32_t>(count);
+                                const size_t slot = (key * 2654435761u) >> (32 - kRunCacheBits);
+                                if (count < 256 && runKey[slot] == key) {
+                                    e = runValue[slot];
+                                } else {
+                                    e = table.run(val, count);
+                                    if (count < 256) {
+                                        runKey[slot] = key;
+                                        runValue[slot] = e;
+                                    }
+                                }
+                            }
                             if constexpr (kShade) {
                                 const unsigned normal = normalAt ? *normalAt : 0u;
                                 const float d = shadeTable_[2u * normal],
@@ -597,34 +781,70 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                        acc.a + tr * e.a};
                                 // Done with this part; a ray that has not met the inner box yet is
                                 // taken up again when it does.
-                                done = terminate && acc.a >= stopAlpha;
+                                done =
+                                    terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha);
                             }
                         }
                         if (done || count > 1) go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
-                        if (!done && count > 1 && t + count < tB)
+                        // Opaque in front of the inner box: what lies behind it cannot show
+                        // (it moves the pixel by at most the termination threshold), so the ray
+                        // is not taken up again when it meets the inner box.
+                        if (done) {
+                            met[static_cast<size_t>(q)] |= uint64_t{1} << bit;
+                            if (stopsAll)
+                                stopsAll[v * int64_t{width_} + u] = static_cast<int32_t>(t);
+                            // Stopped maybe only because of the parts in front.
+                            if (cutMask && transmit && transmit[v * int64_t{width_} + u] < 1.0f)
+                                cutMask->bits[static_cast<size_t>(v * cutMask->words + (u >> 6))] |=
+                                    uint64_t{1} << (u & 63);
+                        }
+                        if (!done && count > 1 && t + count < tB) {
                             wake[static_cast<size_t>(t + count)].push_back(
                                 {r, static_cast<int32_t>(u)});
+                            ++asleep;
+                        }
                     }
                 }
             }
         }
-        for (int r = 0; r < rows; ++r)
-            if (hitLo[r] < hitHi[r]) stats.rays += hitHi[r] - hitLo[r];
+        for (int r = 0; r < rows; ++r) {
+            if (hitLo[r] >= hitHi[r]) continue;
+            if (!rays) {
+                stats.rays += hitHi[r] - hitLo[r];
+                continue;
+            }
+            const uint64_t* row = rays->row(vb + r);
+            for (int64_t base = hitLo[r]; base < hitHi[r]; base += 64)
+                stats.rays +=
+                    __builtin_popcountll(bitsAt(row, base) & spanBits(base, hitLo[r], hitHi[r]));
+        }
     }
     stats.samples += samples;
     stats.steps += steps;
 }
-RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& front,
-                                   Image& back) const {
+RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& front, Image& back,
+                                   const PartRender& part) const {
+    assert(!part.rays || (part.rays->width == width_ && part.rays->height == height_));
+    assert(!part.cut || (part.cut->width == width_ && part.cut->height == height_));
+    assert(!part.transmit || part.transmit->size() == static_cast<size_t>(width_) * height_);
+    assert(!part.stops || part.stops->size() == static_cast<size_t>(width_) * height_);
     if (front.width() != width_ || front.height() != height_) front = Image(width_, height_);
     if (inner && (back.width() != width_ || back.height() != height_))
         back = Image(width_, height_);
     const int threads = std::clamp(options_.threads, 1, 64);
     auto rows = [&](int first, int step, RenderStats& stats) {
-        if (shade_)
-            renderRows<true>(first, step, outer, inner, front, back, stats);
-        else
-            renderRows<false>(first, step, outer, inner, front, back, stats);
+        // Thresholds per ray only where they can differ: a whole-volume frame keeps one.
+        if (inner || part.transmit) {
+            if (shade_)
+                renderRows<true, true>(first, step, outer, inner, front, back, part, stats);
+            else
+                renderRows<false, true>(first, step, outer, inner, front, back, part, stats);
+        } else {
+            if (shade_)
+                renderRows<true, false>(first, step, outer, inner, front, back, part, stats);
+            else
+                renderRows<false, false>(first, step, outer, inner, front, back, part, stats);
+        }
     };
     if (threads == 1) {
         RenderStats stats;
@@ -632,15 +852,73 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
         return stats;
     }
     // Interleaved bands of rows keep the threads' loads even (the volume is not uniform).
-    std::vector<RenderStats> part(static_cast<size_t>(threads));
+    std::vector<RenderStats> perThread(static_cast<size_t>(threads));
     std::vector<std::thread> pool;
     for (int w = 1; w < threads; ++w)
-        pool.emplace_back([&, w] { rows(w, threads, part[static_cast<size_t>(w)]); });
-    rows(0, threads, part[0]);
+        pool.emplace_back([&, w] { rows(w, threads, perThread[static_cast<size_t>(w)]); });
+    rows(0, threads, perThread[0]);
     for (auto& th : pool) th.join();
     RenderStats stats;
-    for (const auto& p : part) stats.add(p);
+    for (const auto& p : perThread) stats.add(p);
     return stats;
+}
+
+void RayMask::reset(int w, int h) {
+    width = w;
+    height = h;
+    words = (w + 63) / 64 + 1;
+    bits.assign(static_cast<size_t>(words * h), 0);
+    any = false;
+}
+
+void RayMask::add(int64_t u0, int64_t u1, int64_t v0, int64_t v1) {
+    u0 = std::max<int64_t>(u0, 0);
+    u1 = std::min<int64_t>(u1, width);
+    v0 = std::max<int64_t>(v0, 0);
+    v1 = std::min<int64_t>(v1, height);
+    if (u0 >= u1 || v0 >= v1) return;
+    any = true;
+    for (int64_t v = v0; v < v1; ++v) {
+        uint64_t* row = bits.data() + v * words;
+        for (int64_t q = u0 >> 6; q <= (u1 - 1) >> 6; ++q) row[q] |= spanBits(q * 64, u0, u1);
+    }
+}
+
+void ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops) const {
+    int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
+    for (int a = 0; a < 3; ++a) {
+        const int obj = axis_[a];
+        lo[a] = std::max<int64_t>(box.origin[obj], 0);
+        hi[a] = std::min(box.origin[obj] + box.size[obj], n_[a]);
+        if (lo[a] >= hi[a]) return;
+    }
+    // Ray (u, v) samples slice k at i0 = u + floorI[k] and reads i0 and i0 + 1: voxel x is read
+    // by u in [x - 1 - floorI[k], x - floorI[k]]. floorI is monotonic in k, so the extremes over
+    // the box's slices are at its first and last slice.
+    const size_t k0 = static_cast<size_t>(lo[2]), k1 = static_cast<size_t>(hi[2] - 1);
+    const int64_t fiMin = std::min(floorI_[k0], floorI_[k1]),
+                  fiMax = std::max(floorI_[k0], floorI_[k1]);
+    const int64_t fjMin = std::min(floorJ_[k0], floorJ_[k1]),
+                  fjMax = std::max(floorJ_[k0], floorJ_[k1]);
+    if (!stops) {
+        rays.add(lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin);
+        return;
+    }
+    // The box's first slice in traversal order.
+    const int64_t first = forward_ ? lo[2] : n_[2] - hi[2];
+    const int64_t ua = std::max<int64_t>(lo[0] - 1 - fiMax, 0),
+                  ub = std::min<int64_t>(hi[0] - fiMin, width_);
+    const int64_t va = std::max<int64_t>(lo[1] - 1 - fjMax, 0),
+                  vb = std::min<int64_t>(hi[1] - fjMin, height_);
+    for (int64_t v = va; v < vb; ++v) {
+        const int32_t* stop = stops->data() + v * width_;
+        uint64_t* row = rays.bits.data() + v * rays.words;
+        for (int64_t u = ua; u < ub; ++u)
+            if (stop[u] >= first) {
+                row[u >> 6] |= uint64_t{1} << (u & 63);
+                rays.any = true;
+            }
+    }
 }
 
 RenderStats ShearWarp::renderAll(Image& intermediate) const {
@@ -649,15 +927,38 @@ RenderStats ShearWarp::renderAll(Image& intermediate) const {
     return renderShell(all, nullptr, intermediate, unused);
 }
 
-void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1) const {
+void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
+                         const PixelWindow* changed) const {
     const int w = im.width(), h = im.height();
     auto px = [&](int64_t x, int64_t y) {
         if (x < 0 || y < 0 || x >= w || y >= h) return Rgba{};
         return im.at(static_cast<int>(x), static_cast<int>(y));
     };
+    // The x for which a + b·x lies in [lo, hi] (widened by a pixel: the extra pixels are
+    // recomputed to what they were), as [first, last).
+    auto span = [&](double a, double b, double lo, double hi, int& first, int& last) {
+        double x0 = 0, x1 = view_.width;
+        if (b != 0) {
+            x0 = (lo - a) / b;
+            x1 = (hi - a) / b;
+            if (x0 > x1) std::swap(x0, x1);
+        } else if (a < lo || a > hi) {
+            x0 = 1, x1 = 0;
+        }
+        const double width = view_.width;
+        first = std::max(first, static_cast<int>(std::clamp(std::floor(x0) - 1, -1.0, width)));
+        last = std::min(last, static_cast<int>(std::clamp(std::ceil(x1) + 2, -1.0, width)));
+    };
     for (int y = y0; y < y1; ++y) {
         Rgba* dst = &out.at(0, y);
-        for (int x = 0; x < view_.width; ++x) {
+        int xFirst = 0, xLast = view_.width;
+        if (changed) {
+            // Only the pixels whose four intermediate pixels meet the changed window.
+            span(wu0_ + wuy_ * y, wux_, changed->x0 - 1, changed->x1, xFirst, xLast);
+            span(wv0_ + wvy_ * y, wvx_, changed->y0 - 1, changed->y1, xFirst, xLast);
+            xFirst = std::max(xFirst, 0);
+        }
+        for (int x = xFirst; x < xLast; ++x) {
             const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
             // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
             // of half-transparent pixels fades out past the volume.
@@ -695,20 +996,23 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1) const {
     }
 }
 
-void ShearWarp::warp(const Image& im, Image& out) const {
-    if (out.width() != view_.width || out.height() != view_.height)
+void ShearWarp::warp(const Image& im, Image& out, const PixelWindow* changed) const {
+    if (out.width() != view_.width || out.height() != view_.height) {
         out = Image(view_.width, view_.height);
+        changed = nullptr;
+    }
+    if (changed && changed->empty()) return;
     const int threads = std::clamp(options_.threads, 1, 64);
     if (threads == 1 || view_.height < 2 * threads) {
-        warpRows(im, out, 0, view_.height);
+        warpRows(im, out, 0, view_.height, changed);
         return;
     }
     std::vector<std::thread> pool;
     for (int t = 1; t < threads; ++t) {
         const int y0 = view_.height * t / threads, y1 = view_.height * (t + 1) / threads;
-        pool.emplace_back([&, y0, y1] { warpRows(im, out, y0, y1); });
+        pool.emplace_back([&, y0, y1] { warpRows(im, out, y0, y1, changed); });
     }
-    warpRows(im, out, 0, view_.height / threads);
+    warpRows(im, out, 0, view_.height / threads, changed);
     for (auto& th : pool) th.join();
 }
 

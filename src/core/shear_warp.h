@@ -6,6 +6,8 @@
 #include "view.h"
 
 #include <cstdint>
+#include <limits>
+#include <memory>
 #include <vector>
 
 namespace fovea {
@@ -30,6 +32,39 @@ struct RenderStats {
     }
 };
 
+// A set of rays of the intermediate image, one bit per pixel: the rays a partial re-render
+// redoes. Rows are padded with a word so that 64 bits from any position can be read.
+struct RayMask {
+    int width = 0, height = 0;
+    int64_t words = 0; // per row
+    std::vector<uint64_t> bits;
+    bool any = false;
+    // Empty, `width` x `height` (keeps the allocation).
+    void reset(int w, int h);
+    // Rays [u0, u1) x [v0, v1), clipped to the image.
+    void add(int64_t u0, int64_t u1, int64_t v0, int64_t v1);
+    const uint64_t* row(int v) const { return bits.data() + static_cast<size_t>(v) * words; }
+};
+
+// What a progressive renderer gives a render of one part and keeps from it.
+struct PartRender {
+    // Only these rays are composited (and their pixels rewritten); null: all.
+    const RayMask* rays = nullptr;
+    // Per intermediate pixel, the transmittance of the parts composited in front of this one
+    // (null: 1). With early termination a ray stops once what it and they let through is below
+    // the threshold, and is not cast at all where they already are that opaque.
+    const std::vector<float>* transmit = nullptr;
+    // Set for the rays redone whose render `transmit` cut short, cleared for the other rays
+    // redone: where the parts in front change, those must be redone.
+    RayMask* cut = nullptr;
+    // Per intermediate pixel, written for the rays redone: the traversal step (slices from the
+    // front) of the last sample a ray composited before it stopped, kStopsNever where it never
+    // stopped, -1 where it was not cast. A change to what it reads after that step cannot move
+    // its pixels (markReads).
+    std::vector<int32_t>* stops = nullptr;
+};
+inline constexpr int32_t kStopsNever = std::numeric_limits<int32_t>::max();
+
 // Shear-warp factorization (thesis §3.4.3, Lacroute & Levoy 1994) of one view of one layered
 // volume: slices perpendicular to the principal axis (the one the ray moves along fastest, in
 // voxels) are sheared into an intermediate image with one ray per intermediate pixel; ray
@@ -49,29 +84,42 @@ public:
     int intermediateWidth() const { return width_; }
     int intermediateHeight() const { return height_; }
     int principalAxis() const { return axis_[2]; }
-    RenderMode mode() const { return table_.mode(); }
+    RenderMode mode() const { return tableRef_->mode(); }
 
     // Composites, for every ray, its samples inside `outer` and outside `inner` (full-resolution
     // voxel boxes; inner may be null): those before the ray meets `inner` into `front`, those
     // after it into `back` (all into `front` for rays that miss it). Images are resized (and
     // cleared) to the intermediate size if needed and rewritten where the outer box projects;
     // elsewhere they are left as they are, so a caller keeps one pair of images per box.
-    RenderStats renderShell(const Box& outer, const Box* inner, Image& front, Image& back) const;
+    // With part.rays, only those rays are composited; the others keep their pixels. Rays are
+    // independent, so this equals the full render wherever the rays whose samples read changed
+    // voxels (markReads) are among them.
+    RenderStats renderShell(const Box& outer, const Box* inner, Image& front, Image& back,
+                            const PartRender& part = {}) const;
+    // Adds to `rays` every ray a sample of which may read a voxel of `box` (full-resolution
+    // voxels): a sample at (i, j) in its slice reads i, i + 1 and j, j + 1. With `stops`
+    // (PartRender::stops of the part's last render) only the rays that had not stopped before
+    // the box's first slice: the others would stop where they did, with the same pixels.
+    void markReads(const Box& box, RayMask& rays,
+                   const std::vector<int32_t>* stops = nullptr) const;
     // The whole volume into one intermediate image.
     RenderStats renderAll(Image& intermediate) const;
     // Bilinear 2D warp of an intermediate image into the view's image.
-    void warp(const Image& intermediate, Image& out) const;
+    // With `changed`, `out` holds this view's warp of the same intermediate image but for the
+    // window `changed` (intermediate pixels), and only the pixels that read it are redone.
+    void warp(const Image& intermediate, Image& out, const PixelWindow* changed = nullptr) const;
 
 private:
     // Bands firstBand, firstBand + bandStep, ... of kBandRows rows.
     static constexpr int kBandRows = 8;
-    template <bool kShade>
+    template <bool kShade, bool kPerRay>
     void renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner, Image& front,
-                    Image& back, RenderStats& stats) const;
-    void warpRows(const Image& intermediate, Image& out, int y0, int y1) const;
+                    Image& back, const PartRender& part, RenderStats& stats) const;
+    void warpRows(const Image& intermediate, Image& out, int y0, int y1,
+                  const PixelWindow* changed) const;
 
     const LayeredVolume& volume_;
-    ClassifyTable table_;
+    std::shared_ptr<const ClassifyTable> tableRef_; // shared between frames alike
     View view_;
     RenderOptions options_;
     int axis_[3] = {0, 1, 2}; // object axes of i, j, k; k is the principal axis
@@ -104,7 +152,8 @@ private:
     std::vector<int64_t> visibleLo_, visibleHi_;
     // Gradient shading: per normal code, the factor on the colour and the specular term.
     bool shade_ = false;
-    std::vector<float> shadeTable_; // per code: colour factor, specular term
+    std::shared_ptr<const std::vector<float>> shadeTableRef_; // shared between frames of a view
+    const float* shadeTable_ = nullptr; // per code: colour factor, specular term
     // Per slice k: integer part and fraction of where ray (0, 0) crosses it, along i and j.
     std::vector<int64_t> floorI_, floorJ_;
     std::vector<float> fracI_, fracJ_;
