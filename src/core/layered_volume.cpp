@@ -150,20 +150,20 @@ LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layo
     return out;
 }
 
-void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
-    assert(tile && tile->side > 0 && tile->layer >= 0 && tile->layer <= layout_.maxLayer());
-    const int64_t reach = tile->side << tile->shift; // full-resolution voxels per axis
+template <typename Replace>
+void LayeredVolume::replaceCells(const Tile& footprint, const Replace& replace) {
+    const int64_t reach = footprint.side << footprint.shift; // full-resolution voxels per axis
     Dims first{}, last{};
     for (int a = 0; a < 3; ++a) {
-        first[a] = tile->origin[a] >> cellShift_;
-        last[a] = std::min(cellGrid_[a], (tile->origin[a] + reach + cellSide_ - 1) >> cellShift_);
+        first[a] = footprint.origin[a] >> cellShift_;
+        last[a] =
+            std::min(cellGrid_[a], (footprint.origin[a] + reach + cellSide_ - 1) >> cellShift_);
     }
     for (int64_t cz = first[2]; cz < last[2]; ++cz)
         for (int64_t cy = first[1]; cy < last[1]; ++cy)
             for (int64_t cx = first[0]; cx < last[0]; ++cx) {
-                const size_t c = static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx);
-                if (cells_[c] && cells_[c]->layer >= tile->layer) continue;
-                cells_[c] = tile;
+                const size_t c = cellIndex(cx, cy, cz);
+                if (!replace(cells_[c])) continue;
                 generations_[c] = nextGeneration_++;
                 if (!cellDirty_[c]) {
                     cellDirty_[c] = 1;
@@ -172,33 +172,21 @@ void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
             }
 }
 
+void LayeredVolume::place(std::shared_ptr<const Tile> tile) {
+    assert(tile && tile->side > 0 && tile->layer >= 0 && tile->layer <= layout_.maxLayer());
+    replaceCells(*tile, [&](std::shared_ptr<const Tile>& cell) {
+        if (cell && cell->layer >= tile->layer) return false;
+        cell = tile;
+        return true;
+    });
+}
+
 void LayeredVolume::revert(const Tile& tile, std::shared_ptr<const Tile> coarser) {
-    const int64_t reach = tile.side << tile.shift;
-    Dims first{}, last{};
-    for (int a = 0; a < 3; ++a) {
-        first[a] = tile.origin[a] >> cellShift_;
-        last[a] = std::min(cellGrid_[a], (tile.origin[a] + reach + cellSide_ - 1) >> cellShift_);
-    }
-    Dims changedFirst = last, changedLast = first;
-    for (int64_t cz = first[2]; cz < last[2]; ++cz)
-        for (int64_t cy = first[1]; cy < last[1]; ++cy)
-            for (int64_t cx = first[0]; cx < last[0]; ++cx) {
-                const size_t c = cellIndex(cx, cy, cz);
-                if (cells_[c].get() != &tile) continue;
-                const int64_t at[3] = {cx, cy, cz};
-                for (int a = 0; a < 3; ++a) {
-                    changedFirst[a] = std::min(changedFirst[a], at[a]);
-                    changedLast[a] = std::max(changedLast[a], at[a] + 1);
-                }
-                cells_[c] = coarser;
-                generations_[c] = nextGeneration_++;
-            }
-    if (changedFirst[0] >= changedLast[0]) return;
-    const bool none = dirtyFirst_[0] >= dirtyLast_[0];
-    for (int a = 0; a < 3; ++a) {
-        dirtyFirst_[a] = none ? changedFirst[a] : std::min(dirtyFirst_[a], changedFirst[a]);
-        dirtyLast_[a] = none ? changedLast[a] : std::max(dirtyLast_[a], changedLast[a]);
-    }
+    replaceCells(tile, [&](std::shared_ptr<const Tile>& cell) {
+        if (cell.get() != &tile) return false;
+        cell = coarser;
+        return true;
+    });
 }
 
 const std::vector<uint32_t>& LayeredVolume::brickBins() const {

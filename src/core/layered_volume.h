@@ -106,6 +106,9 @@ public:
     Volume holdAtFullResolution() const;
 
 private:
+    // Walks the cells of `footprint`'s region; where replace(cell) changed the cell's tile it
+    // bumps the cell's generation and marks its bricks for recomputation.
+    template <typename Replace> void replaceCells(const Tile& footprint, const Replace& replace);
     // Recomputes the bricks whose reads fall in the cells placed since the last time.
     void updateBricks() const;
 

@@ -367,16 +367,17 @@ bool Server::publishSome() {
             const uint64_t q = next->resends.front();
             next->resends.pop_front();
             next->resendQueued[q] = 0;
-            publish(*next, q);
+            // Counted before it goes, so the stats are never behind what a viewer holds.
             ++stats_.nodesResent;
+            publish(*next, q);
         } else {
             const Stream::Fresh f = next->fresh.front();
             next->fresh.pop_front();
             next->sent.push_back({f.node, next->epoch, f.iteration});
             next->resendQueued.push_back(0);
             next->published[static_cast<size_t>(f.node)] = 1;
-            publish(*next, next->sent.size() - 1);
             ++stats_.nodesPublished;
+            publish(*next, next->sent.size() - 1);
         }
     }
     return true;
@@ -407,12 +408,12 @@ void Server::publish(Stream& stream, uint64_t sequence) {
     const std::span<const uint8_t> envelope = envelopes_.write(e);
     const std::span<const uint8_t> code = store.code(sent.node);
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);
+    stats_.bytesPublished += code.size();
     // PUB never blocks: past the high-water mark it drops, and the viewer's gap check repairs.
     (void)data_.send(zmq::buffer(stream.name), zmq::send_flags::sndmore);
     (void)data_.send(zmq::buffer(envelope.data(), envelope.size()), zmq::send_flags::sndmore);
     (void)data_.send(payload, zmq::send_flags::none);
     bucket_.take(stream.name.size() + envelope.size() + code.size());
-    stats_.bytesPublished += code.size();
 }
 
 } // namespace fovea::transport
