@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 namespace fovea::apps {
 
@@ -49,20 +50,21 @@ int runReplay(const ReplayArgs& args) {
     transport::RecordingReader reader(args.recording);
     transport::NodeIngest ingest(reader.volume());
     ProgressiveRenderer renderer(tf, view, render);
-    uint32_t epoch = 0;
+    std::optional<uint32_t> epoch; // of the fovea the shells are for; none yet
     nlohmann::json frames = nlohmann::json::array();
     uint64_t lastHash = 0;
     const transport::ReplayStats stats = transport::replay(
         reader, ingest, options, [&](const transport::NodeIngest& in, uint64_t ns) {
-            // The shells follow the stream's fovea, as a viewer of the stream did.
+            // The shells follow the stream's fovea, as a viewer of the stream did; a stream
+            // that never named one is split around its centre (the image is the same).
             const auto& fovea = in.streamFovea();
-            if (fovea && fovea->epoch != epoch) {
-                epoch = fovea->epoch;
-                renderer.setFovea(in.layout(), fovea->request);
-            } else if (!fovea && epoch == 0) {
+            const uint32_t e = fovea ? fovea->epoch : 0;
+            if (epoch != e) {
+                epoch = e;
                 const Dims& d = in.layout().dims();
-                renderer.setFovea(in.layout(), {{d[0] / 2, d[1] / 2, d[2] / 2}, 1});
-                epoch = UINT32_MAX; // once
+                renderer.setFovea(in.layout(),
+                                  fovea ? fovea->request
+                                        : FoveaRequest{{d[0] / 2, d[1] / 2, d[2] / 2}, 1});
             }
             const Image& image = renderer.update(in.volume());
             lastHash = imageChecksum(image);
