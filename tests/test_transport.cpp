@@ -373,7 +373,10 @@ TEST_P(Transport, junkOnEitherSocketIsCountedAndTheProtocolGoesOn) {
     EXPECT_EQ(server.stats().badMessages, junk.size());
 
     // Data junk from a second publisher the client also listens to, on the client's topic.
-    Viewer viewer(clientOptions(server));
+    ClientOptions options = clientOptions(server);
+    std::vector<std::string> logged;
+    options.log = [&](std::string_view line) { logged.emplace_back(line); };
+    Viewer viewer(std::move(options));
     viewer.start("junk");
     zmq::socket_t pub(context, zmq::socket_type::pub);
     pub.set(zmq::sockopt::linger, 0);
@@ -409,6 +412,9 @@ TEST_P(Transport, junkOnEitherSocketIsCountedAndTheProtocolGoesOn) {
     }
     EXPECT_GE(viewer.client.stats().badMessages, 2 * dataJunk.size());
     EXPECT_EQ(viewer.client.stats().nodes, 0u);
+    // Logged once, with the reason; the rest only counted.
+    ASSERT_EQ(logged.size(), 1u);
+    EXPECT_NE(logged[0].find("refused a data message ("), std::string::npos) << logged[0];
 
     // Both sides still speak the protocol.
     const FoveaRequest fovea{{10, 10, 10}, 6};

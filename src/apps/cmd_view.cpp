@@ -165,11 +165,10 @@ int runView(const ViewArgs& args) {
             session.setTransferFunction(transferFunctionPreset(presets[preset]));
         }
         if (in.toggleFollowMouse) followMouse = !followMouse;
-        if (in.toggleOverlay) {
-            overlay = !overlay;
+        if (in.toggleOverlay) overlay = !overlay;
+        if ((in.toggleOverlay || in.exposed) && session.frames() > 0)
             window.present(session.image(),
                            overlay ? overlayLines(session.status()) : std::vector<std::string>{});
-        }
         if (in.yawStep != 0 || in.pitchStep != 0) {
             View v = session.view();
             v.yawDegrees += in.yawStep;

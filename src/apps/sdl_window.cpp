@@ -90,6 +90,11 @@ WindowInput SdlWindow::poll() {
         case SDL_QUIT:
             in.quit = true;
             break;
+        case SDL_WINDOWEVENT:
+            if (e.window.event == SDL_WINDOWEVENT_EXPOSED ||
+                e.window.event == SDL_WINDOWEVENT_SIZE_CHANGED)
+                in.exposed = true;
+            break;
         case SDL_MOUSEMOTION:
             // Only a pointer over the window moves the fovea (X sends one on mapping, too).
             if (SDL_GetMouseFocus() != impl_->window) break;

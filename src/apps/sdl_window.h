@@ -12,6 +12,7 @@ namespace fovea::apps {
 // What the user did since the last poll, as the viewer understands it.
 struct WindowInput {
     bool quit = false;
+    bool exposed = false; // the window must be drawn again (uncovered, resized)
     bool mouseMoved = false;
     double mouseX = 0, mouseY = 0; // in image pixels
     int wheel = 0;                 // clicks, up positive

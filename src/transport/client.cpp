@@ -251,8 +251,9 @@ void Client::receiveControl() {
         const size_t frames = receiveFrames(control_, &frame, 1);
         if (frames == 0) return;
         std::optional<wire::ControlMessage> m;
-        if (frames != 1 || !(m = wire::decodeControl(bytesOf(frame)))) {
-            ++stats_.badMessages;
+        std::string why = "not one frame";
+        if (frames != 1 || !(m = wire::decodeControl(bytesOf(frame), &why))) {
+            refuse("control", why);
             continue;
         }
         const bool isError = std::holds_alternative<wire::ErrorReply>(m->body);
@@ -279,16 +280,18 @@ int Client::receiveData() {
         const size_t count = receiveFrames(data_, frames, 3);
         if (count == 0) break;
         if (count != 3) {
-            ++stats_.badMessages;
+            refuse("data", fmt::format("{} frames, not [topic][envelope][payload]", count));
             continue;
         }
         if (frames[0].to_string_view() != topic_) {
             ++stats_.otherTopics; // SUB matches prefixes: stream "a" also gets "ab"
             continue;
         }
-        const std::optional<wire::NodeEnvelope> envelope = wire::decodeEnvelope(bytesOf(frames[1]));
+        std::string why;
+        const std::optional<wire::NodeEnvelope> envelope =
+            wire::decodeEnvelope(bytesOf(frames[1]), &why);
         if (!envelope) {
-            ++stats_.badMessages;
+            refuse("data", why);
             continue;
         }
         if (options_.onMessage && envelope->stream == stream_)
@@ -300,7 +303,8 @@ int Client::receiveData() {
 
 int Client::accept(const wire::NodeEnvelope& e, std::span<const uint8_t> payload) {
     if (!ingest_ || e.stream != stream_ || e.sequence >= seen_.size()) {
-        ++stats_.badMessages; // not joined, or not of our stream's sequence space
+        refuse("data", fmt::format("stream {} sequence {}: not of the stream joined", e.stream,
+                                   e.sequence));
         return 0;
     }
     if (options_.dropForTest && options_.dropForTest(e)) {
@@ -310,7 +314,9 @@ int Client::accept(const wire::NodeEnvelope& e, std::span<const uint8_t> payload
     switch (ingest_->accept(e, payload)) {
     case NodeIngest::Result::Refused:
         // Neither held nor seen: the real node under this sequence may still come, or be asked.
-        ++stats_.badMessages;
+        refuse("data", fmt::format("node {} {} {} {}: not of the volume's layout, or its payload "
+                                   "not what the envelope says",
+                                   e.key.level, e.key.x, e.key.y, e.key.z));
         return 0;
     case NodeIngest::Result::Duplicate:
         ++stats_.duplicates;
@@ -325,6 +331,18 @@ int Client::accept(const wire::NodeEnvelope& e, std::span<const uint8_t> payload
     ++stats_.nodes;
     stats_.bytes += payload.size();
     return 1;
+}
+
+void Client::refuse(const char* socket, const std::string& why) {
+    ++stats_.badMessages;
+    if (loggedBad_) return;
+    loggedBad_ = true;
+    const std::string line =
+        fmt::format("refused a {} message ({}); later ones are counted, not logged", socket, why);
+    if (options_.log)
+        options_.log(line);
+    else
+        fmt::print(stderr, "fovea client: {}\n", line);
 }
 
 void Client::markSeen(uint64_t sequence) {

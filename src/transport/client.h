@@ -11,6 +11,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 #include <zmq.hpp>
 
@@ -31,6 +32,8 @@ struct ClientOptions {
     // the least useful nodes go (far from the fovea, fine), never the current fovea's node set
     // or an ancestor a held node needs; a later fovea that needs them asks for them again.
     int64_t cacheBudget = 0;
+    // Where the one line about the first refused message goes; stderr if empty.
+    std::function<void(std::string_view)> log;
     // Test hook: a verified data message for which this answers true is dropped on arrival, as
     // a lossy link would, so the tests can see gaps repaired.
     std::function<bool(const wire::NodeEnvelope&)> dropForTest;
@@ -112,6 +115,8 @@ private:
     void receiveControl();
     int receiveData();
     int accept(const wire::NodeEnvelope& envelope, std::span<const uint8_t> payload);
+    // Counts a refused message; the first one is logged, with why.
+    void refuse(const char* socket, const std::string& why);
     void markSeen(uint64_t sequence);
     void maintain();
     void askMissing();
@@ -130,6 +135,7 @@ private:
     uint32_t probeId_ = 0; // an asynchronous JoinStream asking the stream's next sequence
     std::chrono::steady_clock::time_point probeSent_, lastData_, lastAttempt_;
     bool lost_ = false; // the server stopped answering: reconnect on the next poll
+    bool loggedBad_ = false;
 
     wire::Welcome welcome_;
     wire::VolumeMeta meta_;
