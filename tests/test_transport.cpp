@@ -227,7 +227,13 @@ TEST_P(Transport, fourViewersOfOneStreamEndWithTheSameImage) {
     c.renderer.setFovea(store.layout(), fovea);
     ASSERT_TRUE(converge({&a, &b, &c}, keys));
 
-    // Everything has gone out: the late joiner catches up from a snapshot alone.
+    // Everything has gone out: the late joiner catches up from a snapshot alone, sent on its
+    // own topic, so the others are not sent everything again.
+    const auto duplicates = [&] {
+        return a.client.stats().duplicates + b.client.stats().duplicates +
+               c.client.stats().duplicates;
+    };
+    const uint64_t before = duplicates();
     Viewer late(clientOptions(server));
     late.client.connect();
     const wire::Joined joined = late.client.join("shared", "v7", false);
@@ -236,6 +242,9 @@ TEST_P(Transport, fourViewersOfOneStreamEndWithTheSameImage) {
     ASSERT_TRUE(converge({&late}, keys));
     EXPECT_EQ(late.client.stats().nodes, keys.size());
     EXPECT_EQ(server.stats().nodesPublished, keys.size()); // published once, resent to `late`
+    EXPECT_GE(server.stats().nodesResent, keys.size());
+    for (Viewer* v : {&a, &b, &c}) v->client.poll(50ms); // a snapshot on the stream's topic shows
+    EXPECT_EQ(duplicates(), before);
 
     const Image offline = offlineImage(store, schedule, fovea);
     for (Viewer* v : {&a, &b, &c, &late}) {

@@ -69,8 +69,10 @@ std::vector<ControlMessage> sampleControls() {
     out.push_back(
         message(SetFovea{"s", {0, 0, 0}, 1, Scheme::RegionBased, {}, TfUnits::Normalized}));
     out.push_back(message(FoveaAccepted{"lecture-1", 5, 99, 4096}, 4));
-    out.push_back(message(Resend{"lecture-1", {{3, 3}, {10, 20}, {0, UINT64_MAX}}}, 5));
-    out.push_back(message(Snapshot{"lecture-1"}, 6));
+    out.push_back(message(Resend{"lecture-1", {{3, 3}, {10, 20}, {0, UINT64_MAX}}, ""}, 5));
+    out.push_back(message(Resend{"lecture-1", {{4, 9}}, " viewer-0123abcd"}, 5));
+    out.push_back(message(Snapshot{"lecture-1", ""}, 6));
+    out.push_back(message(Snapshot{"lecture-1", " viewer-0123abcd"}, 6));
     out.push_back(message(SnapshotDone{"lecture-1", 1, 4000}, 6));
     out.push_back(message(SnapshotDone{"lecture-1", 1, 0}, 6));
     out.push_back(message(Leave{"lecture-1"}, UINT32_MAX));
@@ -347,6 +349,12 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(refusedControl(message(ErrorReply{ErrorCode::Internal, std::string("a\0b", 3)})), "NUL");
     has(refusedControl(message(JoinStream{"s", "", true})), "JoinStream.volume: empty");
     has(refusedControl(message(Joined{"s", 1, 1, ""})), "Joined.data_topic: empty");
+    // A viewer's own topic starts with the space no stream topic has, then printable bytes.
+    has(refusedControl(message(Snapshot{"s", "mine"})), "Snapshot.topic: 4 bytes");
+    has(refusedControl(message(Snapshot{"s", " "})), "Snapshot.topic: 1 bytes");
+    has(refusedControl(message(Snapshot{"s", " a\x01"})), "Snapshot.topic: byte 0x01");
+    has(refusedControl(message(Resend{"s", {{1, 2}}, " " + std::string(65, 'x')})),
+        "Resend.topic: 66 bytes");
     has(refusedControl(message(Leave{std::string(1000, 'l')})), "Leave.stream: 1000 bytes");
 
     Welcome many{1, "s", {}};
@@ -400,7 +408,7 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
         }),
         "1025 points");
 
-    Resend ranges{"s", {}};
+    Resend ranges{"s", {}, ""};
     has(refusedControl(message(ranges)), "Resend.ranges: empty");
     ranges.ranges.assign(kMaxRanges + 1, SequenceRange{1, 2});
     has(refusedControl(message(ranges)), "Resend.ranges: 1025, more than 1024");

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <fmt/core.h>
+#include <random>
 #include <utility>
 
 namespace fovea::transport {
@@ -58,6 +59,11 @@ Client::Client(ClientOptions options)
         fail("cannot connect to {} / {}: {}", options_.control, options_.data, e.what());
     }
     lastData_ = probeSent_ = Clock::now();
+    // Our own topic, for what only we asked for (snapshots, resends): the other viewers of the
+    // stream are not sent it again. Random, so two viewers' never clash or prefix each other.
+    std::random_device random;
+    ownTopic_ = fmt::format("{}{:08x}{:08x}", wire::kOwnTopicMark, random(), random());
+    data_.set(zmq::sockopt::subscribe, ownTopic_);
 }
 
 Client::~Client() = default;
@@ -167,7 +173,8 @@ wire::SnapshotDone Client::snapshot() {
     prefix_ = 0;
     const Clock::time_point now = Clock::now();
     std::fill(asked_.begin(), asked_.end(), now);
-    const wire::SnapshotDone done = expect<wire::SnapshotDone>(wire::Snapshot{stream_}, "snapshot");
+    const wire::SnapshotDone done =
+        expect<wire::SnapshotDone>(wire::Snapshot{stream_, ownTopic_}, "snapshot");
     if (done.first <= done.last && done.last < seen_.size())
         known_ = std::max(known_, done.last + 1);
     while (prefix_ < known_ && seen_[prefix_]) ++prefix_;
@@ -218,11 +225,11 @@ void Client::keepFovea() {
             ++stats_.refetched;
             ranges.push_back({q, q});
             if (ranges.size() == wire::kMaxRanges) {
-                send(nextId_++, wire::Resend{stream_, std::move(ranges)});
+                send(nextId_++, wire::Resend{stream_, std::move(ranges), ownTopic_});
                 ranges.clear();
             }
         }
-        if (!ranges.empty()) send(nextId_++, wire::Resend{stream_, std::move(ranges)});
+        if (!ranges.empty()) send(nextId_++, wire::Resend{stream_, std::move(ranges), ownTopic_});
     }
     if (options_.cacheBudget <= 0 || ingest_->cache().bytes() <= options_.cacheBudget) return;
     const std::array<int64_t, 3> centre =
@@ -283,7 +290,8 @@ int Client::receiveData() {
             refuse("data", fmt::format("{} frames, not [topic][envelope][payload]", count));
             continue;
         }
-        if (frames[0].to_string_view() != topic_) {
+        const std::string_view topic = frames[0].to_string_view();
+        if (topic != topic_ && topic != ownTopic_) {
             ++stats_.otherTopics; // SUB matches prefixes: stream "a" also gets "ab"
             continue;
         }
@@ -378,7 +386,7 @@ void Client::askMissing() {
     const auto flush = [&] {
         if (ranges.empty()) return;
         ++stats_.resendRequests;
-        send(nextId_++, wire::Resend{stream_, std::move(ranges)});
+        send(nextId_++, wire::Resend{stream_, std::move(ranges), ownTopic_});
         ranges.clear();
     };
     for (uint64_t q = std::max(prefix_, base_); q < known_; ++q) {

@@ -140,6 +140,7 @@ private:
     wire::Welcome welcome_;
     wire::VolumeMeta meta_;
     std::string stream_, topic_;
+    std::string ownTopic_; // Snapshot.topic: what only this viewer asked for comes here
     std::optional<wire::SetFovea> fovea_; // the last one set, to set again after a restart
     uint32_t epoch_ = 0;
     std::unique_ptr<NodeIngest> ingest_; // made at the first join

@@ -86,13 +86,19 @@ struct Server::Stream {
     std::vector<Sent> sent;             // by sequence: what went out, to send it again alike
     std::vector<uint8_t> published;     // by node index
     std::deque<Fresh> fresh;            // the current schedule's nodes not yet published
-    std::deque<uint64_t> resends;
-    std::vector<uint8_t> resendQueued; // by sequence, so repeated requests queue a node once
+    // Sequences to publish again, each on the topic it was asked for on: the stream's, or the
+    // asking viewer's own (so the stream's other viewers are not sent it again). Repeated
+    // requests queue a (sequence, topic) once.
+    struct Resend {
+        uint64_t sequence = 0;
+        std::string topic;
+    };
+    std::deque<Resend> resends;
+    std::set<std::pair<uint64_t, std::string>> resendQueued;
     bool busy() const { return !fresh.empty() || !resends.empty(); }
-    void queueResend(uint64_t sequence) {
-        if (resendQueued[sequence]) return;
-        resendQueued[sequence] = 1;
-        resends.push_back(sequence);
+    void queueResend(uint64_t sequence, const std::string& topic) {
+        if (!resendQueued.emplace(sequence, topic).second) return;
+        resends.push_back({sequence, topic});
     }
 };
 
@@ -323,7 +329,7 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         uint64_t next = 0;
         for (const wire::SequenceRange& r : ranges)
             for (uint64_t q = std::max(r.first, next); q <= r.last && q < s->sent.size(); ++q) {
-                s->queueResend(q);
+                s->queueResend(q, resend->topic.empty() ? s->name : resend->topic);
                 next = q + 1;
             }
         return;
@@ -332,7 +338,8 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
     if (const auto* snapshot = std::get_if<wire::Snapshot>(&body)) {
         Stream* s = findStream(snapshot->stream);
         if (!s) return;
-        for (uint64_t q = 0; q < s->sent.size(); ++q) s->queueResend(q);
+        const std::string& topic = snapshot->topic.empty() ? s->name : snapshot->topic;
+        for (uint64_t q = 0; q < s->sent.size(); ++q) s->queueResend(q, topic);
         // Answered at once with the range the republished nodes cover, so a viewer knows what
         // to wait for; the nodes follow on the data socket at the paced rate.
         const uint64_t n = s->sent.size();
@@ -364,26 +371,25 @@ bool Server::publishSome() {
         if (!next) return false;
         nextStream_ = next->name;
         if (!next->resends.empty()) {
-            const uint64_t q = next->resends.front();
+            const Stream::Resend r = std::move(next->resends.front());
             next->resends.pop_front();
-            next->resendQueued[q] = 0;
+            next->resendQueued.erase({r.sequence, r.topic});
             // Counted before it goes, so the stats are never behind what a viewer holds.
             ++stats_.nodesResent;
-            publish(*next, q);
+            publish(*next, r.sequence, r.topic);
         } else {
             const Stream::Fresh f = next->fresh.front();
             next->fresh.pop_front();
             next->sent.push_back({f.node, next->epoch, f.iteration});
-            next->resendQueued.push_back(0);
             next->published[static_cast<size_t>(f.node)] = 1;
             ++stats_.nodesPublished;
-            publish(*next, next->sent.size() - 1);
+            publish(*next, next->sent.size() - 1, next->name);
         }
     }
     return true;
 }
 
-void Server::publish(Stream& stream, uint64_t sequence) {
+void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic) {
     const Stream::Sent& sent = stream.sent[sequence];
     const Store& store = stores_[stream.volume];
     const IndexEntry& entry = store.entry(sent.node);
@@ -410,10 +416,10 @@ void Server::publish(Stream& stream, uint64_t sequence) {
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);
     stats_.bytesPublished += code.size();
     // PUB never blocks: past the high-water mark it drops, and the viewer's gap check repairs.
-    (void)data_.send(zmq::buffer(stream.name), zmq::send_flags::sndmore);
+    (void)data_.send(zmq::buffer(topic), zmq::send_flags::sndmore);
     (void)data_.send(zmq::buffer(envelope.data(), envelope.size()), zmq::send_flags::sndmore);
     (void)data_.send(payload, zmq::send_flags::none);
-    bucket_.take(stream.name.size() + envelope.size() + code.size());
+    bucket_.take(topic.size() + envelope.size() + code.size());
 }
 
 } // namespace fovea::transport

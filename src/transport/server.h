@@ -74,7 +74,8 @@ private:
                     std::string message);
     void refuse(const zmq::message_t* peer, const std::string& why);
     bool publishSome(); // false when nothing is left to send
-    void publish(Stream& stream, uint64_t sequence);
+    // Sends sequence `sequence` of `stream` on `topic` (the stream's, or a viewer's own).
+    void publish(Stream& stream, uint64_t sequence, const std::string& topic);
     std::chrono::milliseconds pollTimeout();
     void note(std::string_view line);
 

@@ -141,6 +141,15 @@ bool checkName(const Refuse& refuse, std::string_view field, const std::string& 
     return true;
 }
 
+// Empty, or a viewer's own topic: the mark, then 1 to 64 printable ASCII bytes.
+bool checkOwnTopic(const Refuse& refuse, std::string_view field, const std::string& topic) {
+    if (topic.empty()) return true;
+    if (topic.size() < 2 || topic.size() > kMaxOwnTopicBytes || topic[0] != kOwnTopicMark)
+        return refuse("{}: {} bytes: expected a space and 1 to {} printable bytes", field,
+                      topic.size(), kMaxOwnTopicBytes - 1);
+    return checkName(refuse, field, topic.substr(1));
+}
+
 bool checkText(const Refuse& refuse, std::string_view field, const std::string& text) {
     if (text.size() > kMaxStringBytes)
         return refuse("{}: {} bytes, more than {}", field, text.size(), kMaxStringBytes);
@@ -268,6 +277,7 @@ bool check(const Refuse& refuse, const FoveaAccepted& m) {
 
 bool check(const Refuse& refuse, const Resend& m) {
     if (!checkName(refuse, "Resend.stream", m.stream)) return false;
+    if (!checkOwnTopic(refuse, "Resend.topic", m.topic)) return false;
     if (m.ranges.empty()) return refuse("Resend.ranges: empty");
     if (m.ranges.size() > kMaxRanges)
         return refuse("Resend.ranges: {}, more than {}", m.ranges.size(), kMaxRanges);
@@ -279,7 +289,8 @@ bool check(const Refuse& refuse, const Resend& m) {
 }
 
 bool check(const Refuse& refuse, const Snapshot& m) {
-    return checkName(refuse, "Snapshot.stream", m.stream);
+    return checkName(refuse, "Snapshot.stream", m.stream) &&
+           checkOwnTopic(refuse, "Snapshot.topic", m.topic);
 }
 
 bool check(const Refuse& refuse, const SnapshotDone& m) {
@@ -447,6 +458,7 @@ bool read(const Refuse&, const fb::FoveaAccepted& in, FoveaAccepted& out) {
 
 bool read(const Refuse& refuse, const fb::Resend& in, Resend& out) {
     out.stream = toString(in.stream());
+    out.topic = toString(in.topic());
     if (const auto* ranges = in.ranges()) {
         if (ranges->size() > kMaxRanges)
             return refuse("Resend.ranges: {}, more than {}", ranges->size(), kMaxRanges);
@@ -460,6 +472,7 @@ bool read(const Refuse& refuse, const fb::Resend& in, Resend& out) {
 
 bool read(const Refuse&, const fb::Snapshot& in, Snapshot& out) {
     out.stream = toString(in.stream());
+    out.topic = toString(in.topic());
     return true;
 }
 
@@ -657,16 +670,20 @@ Offset<void> write(Builder& b, const Resend& m) {
     list.reserve(m.ranges.size());
     for (const SequenceRange& r : m.ranges) list.emplace_back(r.first, r.last);
     const auto ranges = b.CreateVectorOfStructs(list);
+    const auto topic = toString(b, m.topic);
     fb::ResendBuilder t(b);
     t.add_stream(stream);
     t.add_ranges(ranges);
+    t.add_topic(topic);
     return t.Finish().Union();
 }
 
 Offset<void> write(Builder& b, const Snapshot& m) {
     const auto stream = toString(b, m.stream);
+    const auto topic = toString(b, m.topic);
     fb::SnapshotBuilder t(b);
     t.add_stream(stream);
+    t.add_topic(topic);
     return t.Finish().Union();
 }
 

@@ -124,11 +124,17 @@ struct SequenceRange {
 struct Resend {
     std::string stream;
     std::vector<SequenceRange> ranges;
+    std::string topic; // empty: the stream's; else a viewer's own (Snapshot)
     bool operator==(const Resend&) const = default;
 };
 
+// A viewer's own topic (Snapshot.topic, Resend.topic): a space, then printable bytes.
+inline constexpr char kOwnTopicMark = ' ';
+inline constexpr size_t kMaxOwnTopicBytes = 65;
+
 struct Snapshot {
     std::string stream;
+    std::string topic; // empty: the stream's; else the asking viewer's own
     bool operator==(const Snapshot&) const = default;
 };
 
