@@ -353,8 +353,9 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(refusedControl(message(Snapshot{"s", "mine"})), "Snapshot.topic: 4 bytes");
     has(refusedControl(message(Snapshot{"s", " "})), "Snapshot.topic: 1 bytes");
     has(refusedControl(message(Snapshot{"s", " a\x01"})), "Snapshot.topic: byte 0x01");
-    has(refusedControl(message(Resend{"s", {{1, 2}}, " " + std::string(65, 'x')})),
-        "Resend.topic: 66 bytes");
+    std::string longTopic(66, 'x'); // not " " + a string: GCC 12's -O3 -Wrestrict misfires
+    longTopic[0] = ' ';
+    has(refusedControl(message(Resend{"s", {{1, 2}}, longTopic})), "Resend.topic: 66 bytes");
     has(refusedControl(message(Leave{std::string(1000, 'l')})), "Leave.stream: 1000 bytes");
 
     Welcome many{1, "s", {}};
