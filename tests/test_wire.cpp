@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fmt/core.h>
 #include <gtest/gtest.h>
 #include <limits>
 #include <map>
@@ -353,14 +354,14 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(refusedControl(message(Snapshot{"s", "mine"})), "Snapshot.topic: 4 bytes");
     has(refusedControl(message(Snapshot{"s", " "})), "Snapshot.topic: 1 bytes");
     has(refusedControl(message(Snapshot{"s", " a\x01"})), "Snapshot.topic: byte 0x01");
-    std::string longTopic(66, 'x'); // not " " + a string: GCC 12's -O3 -Wrestrict misfires
-    longTopic[0] = ' ';
-    has(refusedControl(message(Resend{"s", {{1, 2}}, longTopic})), "Resend.topic: 66 bytes");
+    has(refusedControl(message(Resend{"s", {{1, 2}}, fmt::format(" {:x<65}", "")})),
+        "Resend.topic: 66 bytes");
     has(refusedControl(message(Leave{std::string(1000, 'l')})), "Leave.stream: 1000 bytes");
 
     Welcome many{1, "s", {}};
     for (int i = 0; i <= static_cast<int>(kMaxVolumes); ++i)
-        many.volumes.push_back(sampleVolume("v" + std::to_string(i), {16, 16, 16}, 8));
+        // fmt, not "v" + std::to_string(i): GCC 12 at -O3 misreports -Wrestrict on that here.
+        many.volumes.push_back(sampleVolume(fmt::format("v{}", i), {16, 16, 16}, 8));
     has(refusedControl(message(many)), "Welcome.volumes: 65, more than 64");
     Welcome twice{1, "s", {sampleVolume("a", {16, 16, 16}, 8), sampleVolume("a", {9, 9, 9}, 2)}};
     has(refusedControl(message(twice)), "appears twice");
