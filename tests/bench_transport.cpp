@@ -143,21 +143,12 @@ std::vector<Frames> framesOf(const Schedule& schedule, const std::string& stream
     for (size_t i = 0; i < schedule.iterations.size(); ++i)
         for (const NodeKey& key : schedule.iterations[i]) {
             // The fields Server::publish fills: FlatBuffers leaves out defaults, so sizes vary.
-            const IndexEntry& entry = s.entry(key);
-            wire::NodeEnvelope e;
+            wire::NodeEnvelope e = transport::storedNodeEnvelope(s, key);
             e.stream = stream;
             e.sequence = out.size();
             e.epoch = 1;
             e.iteration = static_cast<uint16_t>(i + 1);
-            e.key = key;
-            e.codec = entry.codec;
-            e.flags = entry.flags;
-            e.payloadSize = entry.size;
-            e.coefficientCount = static_cast<uint32_t>(s.layout().coefficientsIn(key));
-            e.checksum = entry.checksum;
-            e.valueMin = entry.valueMin;
-            e.valueMax = entry.valueMax;
-            out.push_back({key, stream.size(), writer.write(e).size(), entry.size});
+            out.push_back({key, stream.size(), writer.write(e).size(), e.payloadSize});
         }
     return out;
 }

@@ -106,6 +106,21 @@ void ViewSession::setTransferFunction(const TransferFunction& tf) {
     dirty_ = true;
 }
 
+ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epoch) const {
+    Request r;
+    r.wanted = wanted;
+    r.epoch = epoch;
+    r.sent = Clock::now();
+    r.bytesAtStart = client_.stats().bytes;
+    const Schedule schedule = makeSchedule(layout(), wanted.request, wanted.scheme);
+    r.all = keysOf(schedule);
+    if (!schedule.iterations.empty()) r.firstImage = schedule.iterations.front();
+    // Region-based's first iteration is exactly the fovea at full resolution with its ancestors.
+    const Schedule regions = makeSchedule(layout(), wanted.request, Scheme::RegionBased);
+    if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
+    return r;
+}
+
 void ViewSession::sendFovea() {
     const Clock::time_point now = Clock::now();
     if (!pending_ || now - lastSent_ < options_.foveaInterval) return;
@@ -120,18 +135,8 @@ void ViewSession::sendFovea() {
         return;
     }
     pending_ = false;
-    Request r;
-    r.wanted = wanted_;
-    r.epoch = accepted.epoch;
+    Request r = makeRequest(wanted_, accepted.epoch);
     r.scheduled = accepted.nodesScheduled;
-    r.sent = now;
-    r.bytesAtStart = client_.stats().bytes;
-    const Schedule schedule = makeSchedule(layout(), wanted_.request, wanted_.scheme);
-    r.all = keysOf(schedule);
-    if (!schedule.iterations.empty()) r.firstImage = schedule.iterations.front();
-    // Region-based's first iteration is exactly the fovea at full resolution with its ancestors.
-    const Schedule regions = makeSchedule(layout(), wanted_.request, Scheme::RegionBased);
-    if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
     requests_.push_back(std::move(r));
     renderer_.setFovea(layout(), wanted_.request);
     shells_ = wanted_.request;
@@ -148,19 +153,11 @@ void ViewSession::follow() {
         wanted_.scheme = stream->scheme;
     }
     if (requests_.empty() || requests_.back().epoch < stream->epoch) {
-        Request r; // another viewer's fovea: its milestones count from when we saw it
-        r.wanted = {stream->request, stream->scheme};
-        r.epoch = stream->epoch;
-        r.sent = Clock::now();
-        r.bytesAtStart = client_.stats().bytes;
-        const Schedule schedule = makeSchedule(layout(), stream->request, stream->scheme);
-        r.all = keysOf(schedule);
+        // Another viewer's fovea: its milestones count from when we saw it.
+        Request r = makeRequest({stream->request, stream->scheme}, stream->epoch);
         // As the server counts for its requester: the nodes not yet held, still to come.
         r.scheduled = static_cast<uint64_t>(std::count_if(
             r.all.begin(), r.all.end(), [&](const NodeKey& k) { return !client_.holds(k); }));
-        if (!schedule.iterations.empty()) r.firstImage = schedule.iterations.front();
-        const Schedule regions = makeSchedule(layout(), stream->request, Scheme::RegionBased);
-        if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
         requests_.push_back(std::move(r));
     }
     if (!shells_ || shells_->centre != stream->request.centre ||

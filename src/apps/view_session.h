@@ -101,6 +101,8 @@ private:
         std::optional<double> firstImageMs, fullResolutionMs, completeMs;
         uint64_t bytes = 0; // received until complete
     };
+    // A request's milestone node sets, timed from now.
+    Request makeRequest(const Wanted& wanted, uint32_t epoch) const;
     void sendFovea();
     void follow(); // the renderer's shells follow the stream's newest fovea
     void noteMilestones();

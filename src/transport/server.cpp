@@ -389,16 +389,9 @@ bool Server::publishSome() {
     return true;
 }
 
-void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic) {
-    const Stream::Sent& sent = stream.sent[sequence];
-    const Store& store = stores_[stream.volume];
-    const IndexEntry& entry = store.entry(sent.node);
-    const NodeKey key = store.layout().keyOf(sent.node);
+wire::NodeEnvelope storedNodeEnvelope(const Store& store, const NodeKey& key) {
+    const IndexEntry& entry = store.entry(key);
     wire::NodeEnvelope e;
-    e.stream = stream.name;
-    e.sequence = sequence;
-    e.epoch = sent.epoch;
-    e.iteration = sent.iteration;
     e.key = key;
     e.codec = entry.codec;
     e.flags = entry.flags;
@@ -407,6 +400,17 @@ void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic
     e.checksum = entry.checksum;
     e.valueMin = entry.valueMin;
     e.valueMax = entry.valueMax;
+    return e;
+}
+
+void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic) {
+    const Stream::Sent& sent = stream.sent[sequence];
+    const Store& store = stores_[stream.volume];
+    wire::NodeEnvelope e = storedNodeEnvelope(store, store.layout().keyOf(sent.node));
+    e.stream = stream.name;
+    e.sequence = sequence;
+    e.epoch = sent.epoch;
+    e.iteration = sent.iteration;
     const wire::SetFovea& fovea = stream.foveas[sent.epoch - 1];
     e.foveaCentre = fovea.centre;
     e.foveaSize = fovea.size;

@@ -29,6 +29,10 @@ struct ServerOptions {
     std::function<void(std::string_view)> log;
 };
 
+// The envelope fields a stored node fixes (key, codec, flags, sizes, checksum, value range); the
+// publisher adds stream, sequence, epoch, iteration and fovea.
+wire::NodeEnvelope storedNodeEnvelope(const Store& store, const NodeKey& key);
+
 // What the server has done so far; safe to read from any thread.
 struct ServerStats {
     uint64_t controlMessages = 0; // well-formed requests handled
