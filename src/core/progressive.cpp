@@ -66,21 +66,6 @@ Box intersection(const Box& a, const Box& b) {
     return r;
 }
 
-// The inner box less its outermost voxel on every side that lies inside the outer box, across
-// the slices (samples never read another slice): what the part between them cannot read.
-Box unread(const Box& inner, const Box& outer, int principalAxis) {
-    Box r = inner;
-    for (int i = 0; i < 3; ++i) {
-        if (i == principalAxis) continue;
-        const int64_t lo = inner.origin[i] > outer.origin[i] ? 1 : 0;
-        const int64_t hi =
-            inner.origin[i] + inner.size[i] < outer.origin[i] + outer.size[i] ? 1 : 0;
-        r.origin[i] += lo;
-        r.size[i] = std::max<int64_t>(0, inner.size[i] - lo - hi);
-    }
-    return r;
-}
-
 // a less b as up to six boxes (they overlap): along each axis, a's slab below b and above it.
 template <typename F> void eachBoxOfDifference(const Box& a, const Box& b, F&& f) {
     if (!intersects(a, b)) {
@@ -159,7 +144,19 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         return image_;
     }
     const ShearWarp sw(volume, tf_, view_, options_);
-    const int axis = sw.principalAxis();
+    // Each part's samples (sample boxes, ShearWarp::samplesOf): M_0 all of them, M_{i+1} those
+    // of M_i in S_{i+1}, part i is M_i less M_{i+1}. A sample straddling the face of S_{i+1}
+    // (reading voxels on both sides) belongs to the part inside it, so a part reads nothing of
+    // the boxes inside it and one voxel layer of the part around it: refining a shell then
+    // redoes some rays of the smaller part inside it (mostly hidden behind the shell), not
+    // most of the part around it. Except at the fovea's box S_L: there the shell around takes
+    // them, so that the fovea, final first in region-based order, never reads a shell's data.
+    samples_.resize(parts);
+    samples_[0] = sw.samplesOf(shells_[0], false);
+    for (size_t p = 1; p < parts; ++p) {
+        const bool straddling = !sameBox(shells_[p], shells_[static_cast<size_t>(L)]);
+        samples_[p] = intersection(samples_[p - 1], sw.samplesOf(shells_[p], straddling));
+    }
     // Occlusion: parts are rendered from the outside in, each given what the front images of
     // the parts around it let through, so a ray hidden behind them stops early or is not cast.
     // A ray cut short that way is redone once they let more through.
@@ -190,9 +187,9 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     if (!all_)
         for (int i = 0; i <= L; ++i) {
             const size_t p = static_cast<size_t>(i);
-            const Box& s = shells_[p];
+            const Box s = sw.voxelsRead(samples_[p]);
             RayMask& mask = masks_[p];
-            const Box skip = i < L ? unread(shells_[p + 1], s, axis) : Box{};
+            const Box skip = i < L ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
             for (const Box& changed : changed_) {
                 if (!intersects(changed, s)) continue;
                 const Box read = intersection(changed, s);
@@ -225,8 +222,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     bool frontChanged = false; // some part's front image has been redone this update
     for (int i = 0; i <= L; ++i) {
         const size_t p = static_cast<size_t>(i);
-        const Box* inner = i < L ? &shells_[p + 1] : nullptr;
-        const bool empty = inner && sameBox(*inner, shells_[p]);
+        const Box* inner = i < L ? &samples_[p + 1] : nullptr;
+        const bool empty = inner && sameBox(*inner, samples_[p]);
         if (occlude && !all_ && frontChanged && !empty) {
             // The rays cut short here that now see more of this part than when they were cast.
             RayMask& mask = masks_[p];
@@ -271,7 +268,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     }
                 }
             }
-            stats_.render.add(sw.renderShell(shells_[p], inner, front_[p], back_[p], part));
+            stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
         }
@@ -305,7 +302,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         for (int i = L - 1; i >= 0; --i) {
             const size_t p = static_cast<size_t>(i);
             // An empty shell's images are transparent: composing them changes nothing.
-            if (sameBox(shells_[p + 1], shells_[p])) continue;
+            if (sameBox(samples_[p + 1], samples_[p])) continue;
             if (mip) {
                 composeMax(composed_, front_[p]);
                 composeMax(composed_, back_[p]);
@@ -342,7 +339,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     if (window.empty()) return image_;
     std::vector<size_t> shown; // the shells with samples, inside out
     for (int i = L - 1; i >= 0; --i)
-        if (!sameBox(shells_[static_cast<size_t>(i) + 1], shells_[static_cast<size_t>(i)]))
+        if (!sameBox(samples_[static_cast<size_t>(i) + 1], samples_[static_cast<size_t>(i)]))
             shown.push_back(static_cast<size_t>(i));
     for (int v = window.y0; v < window.y1; ++v)
         for (int u = window.x0; u < window.x1; ++u) {

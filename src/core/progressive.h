@@ -54,6 +54,7 @@ private:
     View view_;
     RenderOptions options_;
     std::vector<Box> shells_;
+    std::vector<Box> samples_; // per part i, the sample box M_i (see update)
     // Per shell i < L: front and back; for L: inner in front_[L].
     std::vector<Image> front_, back_;
     std::vector<uint64_t> seen_; // cell generations at the last update

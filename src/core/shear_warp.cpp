@@ -389,17 +389,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     const int v1 = std::min(height_, static_cast<int>(std::ceil(vHi)) + 2);
     if (u0 >= u1 || v0 >= v1) return;
 
-    // The samples of a box, per axis in i, j, k. Along i and j a sample reads the voxel after it
-    // too, so it belongs only if that voxel is in the box as well: a box's samples then read
-    // nothing outside it, and data changing outside a box never changes its image. Along k
-    // (slices) membership is exact. Both are cut to the domain.
+    // The samples of a box (samplesOf), per axis in i, j, k, cut to the domain.
     auto ranges = [&](const Box& box, Span r[3]) {
         for (int ax = 0; ax < 3; ++ax) {
             const int obj = axis_[ax];
-            const int64_t end = box.origin[obj] + box.size[obj];
-            const int64_t hi = ax == 2 || end >= n_[ax] ? end : end - 1;
             r[ax] = {std::max<int64_t>(box.origin[obj], 0),
-                     std::min(std::max(hi, box.origin[obj]), n_[ax])};
+                     std::min(box.origin[obj] + std::max<int64_t>(box.size[obj], 0), n_[ax])};
         }
     };
     Span O[3], I[3];
@@ -882,6 +877,52 @@ void RayMask::add(int64_t u0, int64_t u1, int64_t v0, int64_t v1) {
         uint64_t* row = bits.data() + v * words;
         for (int64_t q = u0 >> 6; q <= (u1 - 1) >> 6; ++q) row[q] |= spanBits(q * 64, u0, u1);
     }
+}
+
+Box ShearWarp::samplesOf(const Box& voxels, bool straddling) const {
+    Box r;
+    bool empty = false;
+    for (int a = 0; a < 3; ++a) empty |= voxels.size[a] <= 0;
+    for (int ax = 0; ax < 3; ++ax) {
+        const int obj = axis_[ax];
+        int64_t lo = std::max<int64_t>(voxels.origin[obj], 0);
+        int64_t hi = std::min(voxels.origin[obj] + voxels.size[obj], n_[ax]);
+        if (ax < 2 && !empty) {
+            // A sample at x reads x + 1 too (x = n - 1 reads itself twice).
+            if (straddling)
+                lo = std::max<int64_t>(lo - 1, 0);
+            else if (hi < n_[ax])
+                hi -= 1;
+        }
+        r.origin[obj] = lo;
+        r.size[obj] = empty ? 0 : std::max<int64_t>(hi - lo, 0);
+    }
+    return r;
+}
+
+Box ShearWarp::voxelsRead(const Box& samples) const {
+    Box r = samples;
+    for (int ax = 0; ax < 2; ++ax) {
+        const int obj = axis_[ax];
+        if (samples.size[obj] > 0 && samples.origin[obj] + samples.size[obj] < n_[ax])
+            r.size[obj] += 1;
+    }
+    return r;
+}
+
+Box ShearWarp::voxelsUnread(const Box& inner, const Box& outer) const {
+    Box r = inner;
+    if (inner.size[0] <= 0 || inner.size[1] <= 0 || inner.size[2] <= 0) return Box{};
+    for (int ax = 0; ax < 2; ++ax) {
+        // Voxel x is read by samples x - 1 and x: unread when each is inner's or not outer's.
+        const int obj = axis_[ax];
+        const int64_t c = inner.origin[obj], d = c + inner.size[obj];
+        const int64_t a = outer.origin[obj], b = a + outer.size[obj];
+        const int64_t lo = c > a ? c + 1 : c, hi = d >= b ? d + 1 : d;
+        r.origin[obj] = lo;
+        r.size[obj] = std::max<int64_t>(hi - lo, 0);
+    }
+    return r;
 }
 
 void ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops) const {

@@ -86,8 +86,20 @@ public:
     int principalAxis() const { return axis_[2]; }
     RenderMode mode() const { return tableRef_->mode(); }
 
-    // Composites, for every ray, its samples inside `outer` and outside `inner` (full-resolution
-    // voxel boxes; inner may be null): those before the ray meets `inner` into `front`, those
+    // Sample boxes: the samples of a part are given by their integer slice coordinates (a
+    // sample at (i, j) of slice k reads i, i + 1 and j, j + 1 of that slice). Of the samples of
+    // full-resolution voxel box `voxels`: with `straddling` false those that read only its
+    // voxels, with it true every one that reads any of them (along k, which samples never
+    // straddle, the box's slices either way). An empty box takes no samples.
+    Box samplesOf(const Box& voxels, bool straddling) const;
+    // The voxels the samples of sample box `samples` read.
+    Box voxelsRead(const Box& samples) const;
+    // Voxels that no sample of `outer` outside `inner` reads (sample boxes, inner inside outer):
+    // what a part between them cannot read of the inner box.
+    Box voxelsUnread(const Box& inner, const Box& outer) const;
+
+    // Composites, for every ray, its samples inside `outer` and outside `inner` (sample boxes,
+    // above; inner may be null): those before the ray meets `inner` into `front`, those
     // after it into `back` (all into `front` for rays that miss it). Images are resized (and
     // cleared) to the intermediate size if needed and rewritten where the outer box projects;
     // elsewhere they are left as they are, so a caller keeps one pair of images per box.
