@@ -536,6 +536,18 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 const float* stopRow = stopAll.data() + r * words * 64;
                 Rgba* f = &front.at(0, v);
                 Rgba* b = inner ? &back.at(0, v) : nullptr;
+                // Done with this part; a ray that has not met the inner box yet is taken up
+                // again when it does, unless it is opaque in front of it: what lies behind it
+                // cannot show (it moves the pixel by at most the termination threshold).
+                auto stopRay = [&](int64_t word, int bitNo, int64_t ray) {
+                    go[static_cast<size_t>(word)] &= ~(uint64_t{1} << bitNo);
+                    met[static_cast<size_t>(word)] |= uint64_t{1} << bitNo;
+                    if (stopsAll) stopsAll[v * int64_t{width_} + ray] = static_cast<int32_t>(t);
+                    // Stopped maybe only because of the parts in front.
+                    if (cutMask && transmit && transmit[v * int64_t{width_} + ray] < 1.0f)
+                        cutMask->bits[static_cast<size_t>(v * cutMask->words + (ray >> 6))] |=
+                            uint64_t{1} << (ray & 63);
+                };
                 const int64_t j0 = v + fJ[k];
                 if (j0 < O[1].lo || j0 >= O[1].hi) continue;
                 const int64_t fi = fI[k];
@@ -607,6 +619,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 };
                 int64_t cur = -1, lastIn = -1, border = -1;
                 Rows r1, r2;
+                // The fast path's rows j0 and j1 and the row of the samples' nearest normals
+                // (in r1's cell).
+                const float* rowA = nullptr;
+                const float* rowB = nullptr;
+                const uint16_t* rowN = nullptr;
+                const int64_t nearOff = nearI ? 1 : 0;
                 // A coarse cell whose tile also holds the cell of row j1: up to coarseLast its
                 // samples read four values of that one tile.
                 const CellRef* coarse = nullptr;
@@ -629,6 +647,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                             coarse = nullptr;
                             if (rowsOf(ci, r1)) {
                                 lastIn = std::min((ci << cs) + cside - 2, ni - 2);
+                                rowA = r1.a + r1.ra;
+                                rowB = r1.b + r1.rb;
+                                if constexpr (kShade) {
+                                    const uint16_t* n = nearJ ? r1.nb : r1.na;
+                                    rowN = n ? n + (nearJ ? r1.rb : r1.ra) : nullptr;
+                                }
                                 if ((ci << cs) + cside < ni && rowsOf(ci + 1, r2))
                                     border = (ci << cs) + cside - 1;
                             } else {
@@ -640,6 +664,36 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                     coarseLast = std::min((ci << cs) + cside - 2, ni - 2);
                                 }
                             }
+                        }
+                        if (!mip && i0 <= lastIn) {
+                            // Inside a full-resolution cell: the general code below with
+                            // everything a coarse or border sample needs left out (the same
+                            // operations in the same order, so the same pixels).
+                            const int64_t x0 = i0 * r1.si, x1 = x0 + r1.si;
+                            ++samples;
+                            const float val =
+                                bilinear(rowA[x0], rowA[x1], rowB[x0], rowB[x1], fracI, fracJ);
+                            const int bin = table.bin(val);
+                            Rgba e = entries[bin];
+                            if constexpr (kShade) {
+                                if (!opaque[bin]) continue;
+                                const unsigned normal = rowN ? rowN[x0 + nearOff * r1.si] : 0u;
+                                const float d = shadeTable_[2u * normal],
+                                            sp = shadeTable_[2u * normal + 1] * e.a;
+                                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                                     std::min(e.b * d + sp, e.a), e.a};
+                                ++steps;
+                            } else {
+                                steps += opaque[bin];
+                            }
+                            Rgba& acc =
+                                inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
+                            const float tr = 1.0f - acc.a;
+                            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
+                                   acc.a + tr * e.a};
+                            if (terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha))
+                                stopRay(q, bit, u);
+                            continue;
                         }
                         float val;
                         int64_t count = 1;
@@ -780,19 +834,10 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                     terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha);
                             }
                         }
-                        if (done || count > 1) go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
-                        // Opaque in front of the inner box: what lies behind it cannot show
-                        // (it moves the pixel by at most the termination threshold), so the ray
-                        // is not taken up again when it meets the inner box.
-                        if (done) {
-                            met[static_cast<size_t>(q)] |= uint64_t{1} << bit;
-                            if (stopsAll)
-                                stopsAll[v * int64_t{width_} + u] = static_cast<int32_t>(t);
-                            // Stopped maybe only because of the parts in front.
-                            if (cutMask && transmit && transmit[v * int64_t{width_} + u] < 1.0f)
-                                cutMask->bits[static_cast<size_t>(v * cutMask->words + (u >> 6))] |=
-                                    uint64_t{1} << (u & 63);
-                        }
+                        if (done)
+                            stopRay(q, bit, u);
+                        else if (count > 1)
+                            go[static_cast<size_t>(q)] &= ~(uint64_t{1} << bit);
                         if (!done && count > 1 && t + count < tB) {
                             wake[static_cast<size_t>(t + count)].push_back(
                                 {r, static_cast<int32_t>(u)});
