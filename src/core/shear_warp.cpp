@@ -629,6 +629,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 // samples read four values of that one tile.
                 const CellRef* coarse = nullptr;
                 int64_t coarseLast = -1;
+                // Its value rows for j0 and j1 (equal where both are in one coarse voxel).
+                int64_t coarseRowA = 0, coarseRowB = 0;
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
                     uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
@@ -662,6 +664,10 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                 if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
                                     coarse = &ca;
                                     coarseLast = std::min((ci << cs) + cside - 2, ni - 2);
+                                    coarseRowA =
+                                        (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                    coarseRowB =
+                                        (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
                                 }
                             }
                         }
@@ -716,6 +722,20 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                 const uint16_t* n = nearJ ? rn.nb : rn.na;
                                 if (n) normalAt = n + (nearJ ? rn.rb : rn.ra) + (nearI ? x1 : x0);
                             }
+                        } else if (i0 <= coarseLast &&
+                                   (coarseRowA != coarseRowB ||
+                                    (i0 >> coarse->s) != ((i0 + 1) >> coarse->s))) {
+                            // Four reads of one coarse tile, not all in one coarse voxel: the
+                            // general path's bilinear sample with its rows found once per cell.
+                            const CellRef& c = *coarse;
+                            const int64_t xa = (i0 >> c.s) * c.si, xb = ((i0 + 1) >> c.s) * c.si;
+                            val = bilinear(c.vals[coarseRowA + xa], c.vals[coarseRowA + xb],
+                                           c.vals[coarseRowB + xa], c.vals[coarseRowB + xb], fracI,
+                                           fracJ);
+                            if constexpr (kShade)
+                                if (c.normals)
+                                    normalAt = c.normals + (nearJ ? coarseRowB : coarseRowA) +
+                                               (nearI ? xb : xa);
                         } else {
                             // General: reads in other cells (maybe not held, maybe another
                             // tile or layer), clamped at the volume's border, or coarse.
