@@ -260,6 +260,22 @@ void LayeredVolume::updateBricks() const {
                             t1i[a] = (r1[a] - t.origin[a]) >> t.shift;
                         }
                         const int64_t n = t.side;
+                        if (t1i[0] - t0i[0] <= 1 && t1i[1] - t0i[1] <= 1 && t1i[2] - t0i[2] <= 1) {
+                            // A coarse tile gives a brick at most 2 values per axis: the 8
+                            // corners (some maybe the same), without the loops.
+                            const float* v = t.values.data();
+                            const int64_t x0 = t0i[0], x1 = t1i[0];
+                            const int64_t y0 = t0i[1] * n, y1 = t1i[1] * n;
+                            const int64_t z0 = t0i[2] * n * n, z1 = t1i[2] * n * n;
+                            const float corners[8] = {
+                                v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
+                                v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
+                            for (const float x : corners) {
+                                l = x < l ? x : l;
+                                h = x > h ? x : h;
+                            }
+                            return;
+                        }
                         for (int64_t z = t0i[2]; z <= t1i[2]; ++z)
                             for (int64_t y = t0i[1]; y <= t1i[1]; ++y) {
                                 const float* row = t.values.data() + (z * n + y) * n;
