@@ -631,6 +631,9 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 int64_t coarseLast = -1;
                 // Its value rows for j0 and j1 (equal where both are in one coarse voxel).
                 int64_t coarseRowA = 0, coarseRowB = 0;
+                // And the bounds of a closed-form run in it but for the coarse voxel along i.
+                int64_t coarseILo = 0, coarseIHi = 0, coarseJLo = 0, coarseJHi = 0;
+                int64_t coarseKLo = 0, coarseKHi = 0;
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
                     uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
@@ -668,6 +671,18 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                         (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
                                     coarseRowB =
                                         (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                    const int64_t vs = int64_t{1} << ca.s;
+                                    const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
+                                    const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
+                                                  ck0 = k >> cs << cs;
+                                    coarseILo = std::max(ci0, O[0].lo);
+                                    coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
+                                    coarseJLo = std::max({vj, cj0, O[1].lo});
+                                    coarseJHi = std::min(
+                                        {vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
+                                    coarseKLo = std::max({vk, ck0, O[2].lo});
+                                    coarseKHi =
+                                        std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
                                 }
                             }
                         }
@@ -722,20 +737,39 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                 const uint16_t* n = nearJ ? rn.nb : rn.na;
                                 if (n) normalAt = n + (nearJ ? rn.rb : rn.ra) + (nearI ? x1 : x0);
                             }
-                        } else if (i0 <= coarseLast &&
-                                   (coarseRowA != coarseRowB ||
-                                    (i0 >> coarse->s) != ((i0 + 1) >> coarse->s))) {
-                            // Four reads of one coarse tile, not all in one coarse voxel: the
-                            // general path's bilinear sample with its rows found once per cell.
+                        } else if (i0 <= coarseLast) {
+                            // Four reads of one coarse tile: the general path's sample with its
+                            // rows and run bounds found once per cell.
                             const CellRef& c = *coarse;
                             const int64_t xa = (i0 >> c.s) * c.si, xb = ((i0 + 1) >> c.s) * c.si;
-                            val = bilinear(c.vals[coarseRowA + xa], c.vals[coarseRowA + xb],
-                                           c.vals[coarseRowB + xa], c.vals[coarseRowB + xb], fracI,
-                                           fracJ);
-                            if constexpr (kShade)
-                                if (c.normals)
-                                    normalAt = c.normals + (nearJ ? coarseRowB : coarseRowA) +
-                                               (nearI ? xb : xa);
+                            if (coarseRowA != coarseRowB || xa != xb) {
+                                val = bilinear(c.vals[coarseRowA + xa], c.vals[coarseRowA + xb],
+                                               c.vals[coarseRowB + xa], c.vals[coarseRowB + xb],
+                                               fracI, fracJ);
+                                if constexpr (kShade)
+                                    if (c.normals)
+                                        normalAt = c.normals + (nearJ ? coarseRowB : coarseRowA) +
+                                                   (nearI ? xb : xa);
+                            } else {
+                                // Inside one coarse voxel: as in the general path below.
+                                val = c.vals[coarseRowA + xa];
+                                if constexpr (kShade)
+                                    if (c.normals) normalAt = c.normals + coarseRowA + xa;
+                                const int64_t vi = i0 >> c.s << c.s;
+                                const int64_t ilo = std::max(vi, coarseILo);
+                                const int64_t ihi =
+                                    std::min(vi + (int64_t{1} << c.s) - 2, coarseIHi);
+                                for (int64_t tt = t + 1; tt < tB; ++tt, ++count) {
+                                    const int64_t kk = kOf(tt);
+                                    if (kk < coarseKLo || kk > coarseKHi) break;
+                                    const int64_t ii = u + fI[kk], jj = v + fJ[kk];
+                                    if (ii < ilo || ii > ihi || jj < coarseJLo || jj > coarseJHi)
+                                        break;
+                                    if (inner && ii >= I[0].lo && ii < I[0].hi && jj >= I[1].lo &&
+                                        jj < I[1].hi && kk >= I[2].lo && kk < I[2].hi)
+                                        break;
+                                }
+                            }
                         } else {
                             // General: reads in other cells (maybe not held, maybe another
                             // tile or layer), clamped at the volume's border, or coarse.
