@@ -3,6 +3,7 @@
 #include "error.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
 #include <cmath>
 #include <limits>
@@ -10,6 +11,11 @@
 namespace fovea {
 
 namespace {
+
+uint64_t newContentStamp() {
+    static std::atomic<uint64_t> next{1};
+    return next++;
+}
 
 // In float: every tile's every value goes through here when the tile is made.
 inline uint16_t encodeFloat(float x, float y, float z) {
@@ -92,7 +98,8 @@ void computeTileNormals(Tile& tile, const Dims& extent) {
 
 LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float valueMin,
                              float valueMax)
-    : layout_(layout), info_(info), valueMin_(valueMin), valueMax_(valueMax) {
+    : layout_(layout), info_(info), valueMin_(valueMin), valueMax_(valueMax),
+      contentStamp_(newContentStamp()) {
     // The finest tile (level L-1 making layer L) covers 2k voxels; with no detail level the
     // roots (k voxels) are the finest.
     cellSide_ = layout.maxLayer() > 0 ? 2 * int64_t{layout.k()} : int64_t{layout.k()};
@@ -165,6 +172,7 @@ void LayeredVolume::replaceCells(const Tile& footprint, const Replace& replace) 
                 const size_t c = cellIndex(cx, cy, cz);
                 if (!replace(cells_[c])) continue;
                 generations_[c] = nextGeneration_++;
+                contentStamp_ = newContentStamp();
                 if (!cellDirty_[c]) {
                     cellDirty_[c] = 1;
                     dirtyCells_.push_back(static_cast<int64_t>(c));
@@ -314,6 +322,7 @@ void LayeredVolume::updateBricks() const {
 void LayeredVolume::clear() {
     std::fill(cells_.begin(), cells_.end(), nullptr);
     for (auto& g : generations_) g = nextGeneration_++;
+    contentStamp_ = newContentStamp();
     std::fill(brickBins_.begin(), brickBins_.end(), kEmptyBrick);
     for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
     dirtyCells_.clear();

@@ -82,6 +82,11 @@ public:
     // Drops every tile (a fovea change keeps them: see NodeCache; this is for tests).
     void clear();
 
+    // Changes whenever what is held changes, and is never the same for two different contents
+    // (unique across volumes; a copy shares it until either changes): for caches of things
+    // computed from the held values.
+    uint64_t contentStamp() const { return contentStamp_; }
+
     const Tile* cellTile(size_t cell) const { return cells_[cell].get(); }
     const Tile* cellTile(int64_t cx, int64_t cy, int64_t cz) const {
         return cells_[static_cast<size_t>((cz * cellGrid_[1] + cy) * cellGrid_[0] + cx)].get();
@@ -136,6 +141,7 @@ private:
     };
     mutable Lock bricksLock_;
     uint64_t nextGeneration_ = 1;
+    uint64_t contentStamp_ = 0;
 };
 
 } // namespace fovea

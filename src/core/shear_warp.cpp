@@ -123,9 +123,53 @@ std::shared_ptr<const ClassifyTable> classifyTableFor(const TransferFunction& tf
 }
 } // namespace
 
+namespace {
+// The last frame's brick masks (one entry, as for the tables above).
+struct VisibleKey {
+    uint64_t stamp = 0;
+    std::shared_ptr<const ClassifyTable> table; // kept alive, so its address stays its own
+    std::array<int, 3> axis{};
+    bool skip = false;
+    bool operator==(const VisibleKey& o) const {
+        return stamp == o.stamp && table == o.table && axis == o.axis && skip == o.skip;
+    }
+};
+struct VisibleCache {
+    std::mutex mutex;
+    VisibleKey key;
+    std::vector<uint64_t> visible;
+    std::vector<int64_t> lo, hi;
+};
+VisibleCache& visibleCache() {
+    static VisibleCache c;
+    return c;
+}
+bool lastVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
+                 std::vector<int64_t>& hi) {
+    VisibleCache& c = visibleCache();
+    const std::lock_guard lock(c.mutex);
+    if (!(c.key == key) || !key.table) return false;
+    visible.assign(c.visible.begin(), c.visible.end());
+    lo.assign(c.lo.begin(), c.lo.end());
+    hi.assign(c.hi.begin(), c.hi.end());
+    return true;
+}
+void keepVisible(const VisibleKey& key, const std::vector<uint64_t>& visible,
+                 const std::vector<int64_t>& lo, const std::vector<int64_t>& hi) {
+    VisibleCache& c = visibleCache();
+    const std::lock_guard lock(c.mutex);
+    c.key = key;
+    c.visible.assign(visible.begin(), visible.end());
+    c.lo = lo;
+    c.hi = hi;
+}
+} // namespace
+
 ShearWarp::~ShearWarp() {
     giveBuffer(cells_);
     giveBuffer(visible_);
+    giveBuffer(visibleLo_);
+    giveBuffer(visibleHi_);
 }
 
 ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,
@@ -260,54 +304,64 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
     brickRowsJ_ = (n_[1] + (1 << bs) - 1) >> bs;
     maskWords_ = (n_[0] + 2 * kMaskPad + 63) / 64 + 1;
     const size_t brickRows = static_cast<size_t>(((n_[2] + (1 << bs) - 1) >> bs) * brickRowsJ_);
+    // The masks depend on the held volume, the table and the principal axis only: frames of one
+    // volume and transfer function (rotating within a principal axis, or a still view) reuse
+    // the last ones rather than going over every brick again.
+    const VisibleKey key{
+        volume.contentStamp(), tableRef_, {axis_[0], axis_[1], axis_[2]}, options.skipEmpty};
     visible_ = takeBuffer<uint64_t>();
-    visible_.assign(brickRows * static_cast<size_t>(maskWords_), 0);
-    int64_t bEnd[3], bitStride[3];
-    for (int a = 0; a < 3; ++a) bEnd[a] = std::min(bg[a], (dims[a] + (1 << bs) - 1) >> bs);
-    bitStride[axis_[0]] = int64_t{1} << bs;
-    bitStride[axis_[1]] = maskWords_ * 64;
-    bitStride[axis_[2]] = brickRowsJ_ * maskWords_ * 64;
-    const bool skip = options.skipEmpty;
-    const std::vector<uint32_t>& brickBins = volume.brickBins();
-    for (int64_t bz = 0; bz < bEnd[2]; ++bz)
-        for (int64_t by = 0; by < bEnd[1]; ++by) {
-            const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
-            const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
-            // Bits gather in a register while the bricks fill one word (i along x).
-            int64_t word = -1;
-            uint64_t bits = 0;
-            for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
-                const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
-                const int first = static_cast<int>(bins & 0xffff),
-                          last = static_cast<int>(bins >> 16);
-                // Without branches: which bricks show follows the data, not a pattern.
-                const bool shows =
-                    first <= last && (!skip || !tableRef_->transparentBins(first, last));
-                const int64_t bit = bit0 + bx * bitStride[0];
-                if (bit >> 6 != word) {
-                    if (bits) visible_[static_cast<size_t>(word)] |= bits;
-                    word = bit >> 6;
-                    bits = 0;
+    visibleLo_ = takeBuffer<int64_t>();
+    visibleHi_ = takeBuffer<int64_t>();
+    if (!lastVisible(key, visible_, visibleLo_, visibleHi_)) {
+        visible_.assign(brickRows * static_cast<size_t>(maskWords_), 0);
+        int64_t bEnd[3], bitStride[3];
+        for (int a = 0; a < 3; ++a) bEnd[a] = std::min(bg[a], (dims[a] + (1 << bs) - 1) >> bs);
+        bitStride[axis_[0]] = int64_t{1} << bs;
+        bitStride[axis_[1]] = maskWords_ * 64;
+        bitStride[axis_[2]] = brickRowsJ_ * maskWords_ * 64;
+        const bool skip = options.skipEmpty;
+        const std::vector<uint32_t>& brickBins = volume.brickBins();
+        for (int64_t bz = 0; bz < bEnd[2]; ++bz)
+            for (int64_t by = 0; by < bEnd[1]; ++by) {
+                const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
+                const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
+                // Bits gather in a register while the bricks fill one word (i along x).
+                int64_t word = -1;
+                uint64_t bits = 0;
+                for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
+                    const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
+                    const int first = static_cast<int>(bins & 0xffff),
+                              last = static_cast<int>(bins >> 16);
+                    // Without branches: which bricks show follows the data, not a pattern.
+                    const bool shows =
+                        first <= last && (!skip || !tableRef_->transparentBins(first, last));
+                    const int64_t bit = bit0 + bx * bitStride[0];
+                    if (bit >> 6 != word) {
+                        if (bits) visible_[static_cast<size_t>(word)] |= bits;
+                        word = bit >> 6;
+                        bits = 0;
+                    }
+                    bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
                 }
-                bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
+                if (bits) visible_[static_cast<size_t>(word)] |= bits;
             }
-            if (bits) visible_[static_cast<size_t>(word)] |= bits;
+        // Per brick row, the span of bits set ([lo, hi), empty when lo >= hi).
+        visibleLo_.assign(brickRows, 0);
+        visibleHi_.assign(brickRows, 0);
+        for (size_t r = 0; r < brickRows; ++r) {
+            const uint64_t* row = visible_.data() + r * static_cast<size_t>(maskWords_);
+            int64_t lo = -1, hi = -1;
+            for (int64_t w = 0; w < maskWords_; ++w) {
+                if (!row[w]) continue;
+                if (lo < 0) lo = w * 64 + __builtin_ctzll(row[w]);
+                hi = w * 64 + 64 - __builtin_clzll(row[w]);
+            }
+            if (lo >= 0) {
+                visibleLo_[r] = lo;
+                visibleHi_[r] = hi;
+            }
         }
-    // Per brick row, the span of bits set ([lo, hi), empty when lo >= hi).
-    visibleLo_.assign(brickRows, 0);
-    visibleHi_.assign(brickRows, 0);
-    for (size_t r = 0; r < brickRows; ++r) {
-        const uint64_t* row = visible_.data() + r * static_cast<size_t>(maskWords_);
-        int64_t lo = -1, hi = -1;
-        for (int64_t w = 0; w < maskWords_; ++w) {
-            if (!row[w]) continue;
-            if (lo < 0) lo = w * 64 + __builtin_ctzll(row[w]);
-            hi = w * 64 + 64 - __builtin_clzll(row[w]);
-        }
-        if (lo >= 0) {
-            visibleLo_[r] = lo;
-            visibleHi_[r] = hi;
-        }
+        keepVisible(key, visible_, visibleLo_, visibleHi_);
     }
 
     if (helper.joinable()) helper.join();
