@@ -234,6 +234,66 @@ void LayeredVolume::updateBricks() const {
             none |= b0[a] >= b1[a];
         }
         if (none) continue;
+        // The cell's own bricks, where its tile is coarse (a coarse voxel spans a brick or
+        // more) and, for the last brick along an axis, holds the next cell along it too: every
+        // such brick reads at most two values of that tile per axis, found from tables per axis
+        // (the loop below, without its per-brick lookups: the same bins). The others are left
+        // to the loop below.
+        const Tile* whole = cellTile(c[0], c[1], c[2]);
+        if (whole && whole->shift < kBrickShift) whole = nullptr;
+        bool alongToo[3] = {false, false, false}; // the next cell along the axis holds it too
+        for (int a = 0; a < 3 && whole; ++a) {
+            int64_t n[3] = {c[0], c[1], c[2]};
+            ++n[a];
+            alongToo[a] = n[a] >= cellGrid_[a] || cellTile(n[0], n[1], n[2]) == whole;
+        }
+        for (int d = 3; d < 8 && whole; ++d) { // the cells diagonally after, where both hold it
+            const int64_t n[3] = {c[0] + (d & 1), c[1] + (d >> 1 & 1), c[2] + (d >> 2 & 1)};
+            bool needed = true;
+            for (int a = 0; a < 3; ++a) needed &= !(d >> a & 1) || alongToo[a];
+            if (needed && n[0] < cellGrid_[0] && n[1] < cellGrid_[1] && n[2] < cellGrid_[2] &&
+                cellTile(n[0], n[1], n[2]) != whole)
+                whole = nullptr;
+        }
+        if (whole) {
+            constexpr int64_t kMax = 64; // bricks per cell and axis, at most
+            int64_t own0[3], own1[3], first[3][kMax], last[3][kMax];
+            const int64_t stride[3] = {1, whole->side, whole->side * whole->side};
+            bool fits = true;
+            for (int a = 0; a < 3; ++a) {
+                own0[a] = c[a] << perCell;
+                own1[a] = alongToo[a] ? b1[a] : std::min(b1[a], ((c[a] + 1) << perCell) - 1);
+                fits &= own1[a] - own0[a] <= kMax;
+                for (int64_t b = own0[a]; b < own1[a] && fits; ++b) {
+                    const int64_t lo = b * side, hi = std::min((b + 1) * side, dims[a] - 1);
+                    first[a][b - own0[a]] = ((lo - whole->origin[a]) >> whole->shift) * stride[a];
+                    last[a][b - own0[a]] = ((hi - whole->origin[a]) >> whole->shift) * stride[a];
+                }
+            }
+            const float* v = whole->values.data();
+            for (int64_t bz = own0[2]; bz < own1[2] && fits; ++bz)
+                for (int64_t by = own0[1]; by < own1[1]; ++by)
+                    for (int64_t bx = own0[0]; bx < own1[0]; ++bx) {
+                        const size_t idx =
+                            static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
+                        if (brickStamps_[idx] == brickStamp_) continue;
+                        brickStamps_[idx] = brickStamp_;
+                        const int64_t x0 = first[0][bx - own0[0]], x1 = last[0][bx - own0[0]];
+                        const int64_t y0 = first[1][by - own0[1]], y1 = last[1][by - own0[1]];
+                        const int64_t z0 = first[2][bz - own0[2]], z1 = last[2][bz - own0[2]];
+                        const float corners[8] = {v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0],
+                                                  v[z0 + y1 + x1], v[z1 + y0 + x0], v[z1 + y0 + x1],
+                                                  v[z1 + y1 + x0], v[z1 + y1 + x1]};
+                        float l = inf, h = -inf;
+                        for (const float x : corners) {
+                            l = x < l ? x : l;
+                            h = x > h ? x : h;
+                        }
+                        brickBins_[idx] = static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
+                                          static_cast<uint32_t>(ClassifyTable::binOf(h, binning))
+                                              << 16;
+                    }
+        }
         for (int64_t bz = b0[2]; bz < b1[2]; ++bz)
             for (int64_t by = b0[1]; by < b1[1]; ++by)
                 for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
