@@ -154,18 +154,24 @@ bool lastVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vec
     hi.assign(c.hi.begin(), c.hi.end());
     return true;
 }
-void keepVisible(const VisibleKey& key, const std::vector<uint64_t>& visible,
-                 const std::vector<int64_t>& lo, const std::vector<int64_t>& hi) {
+// Hands a finished frame's masks to the cache (no copy), and the cache's old ones back.
+void keepVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
+                 std::vector<int64_t>& hi) {
     VisibleCache& c = visibleCache();
     const std::lock_guard lock(c.mutex);
     c.key = key;
-    c.visible.assign(visible.begin(), visible.end());
-    c.lo = lo;
-    c.hi = hi;
+    std::swap(c.visible, visible);
+    std::swap(c.lo, lo);
+    std::swap(c.hi, hi);
 }
 } // namespace
 
 ShearWarp::~ShearWarp() {
+    if (!visible_.empty())
+        keepVisible(
+            VisibleKey{
+                contentStamp_, tableRef_, {axis_[0], axis_[1], axis_[2]}, options_.skipEmpty},
+            visible_, visibleLo_, visibleHi_);
     giveBuffer(cells_);
     giveBuffer(visible_);
     giveBuffer(visibleLo_);
@@ -307,8 +313,9 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
     // The masks depend on the held volume, the table and the principal axis only: frames of one
     // volume and transfer function (rotating within a principal axis, or a still view) reuse
     // the last ones rather than going over every brick again.
+    contentStamp_ = volume.contentStamp();
     const VisibleKey key{
-        volume.contentStamp(), tableRef_, {axis_[0], axis_[1], axis_[2]}, options.skipEmpty};
+        contentStamp_, tableRef_, {axis_[0], axis_[1], axis_[2]}, options.skipEmpty};
     visible_ = takeBuffer<uint64_t>();
     visibleLo_ = takeBuffer<int64_t>();
     visibleHi_ = takeBuffer<int64_t>();
@@ -361,7 +368,6 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                 visibleHi_[r] = hi;
             }
         }
-        keepVisible(key, visible_, visibleLo_, visibleHi_);
     }
 
     if (helper.joinable()) helper.join();

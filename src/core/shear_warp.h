@@ -162,6 +162,7 @@ private:
     std::vector<uint64_t> visible_;
     int64_t maskWords_ = 0, brickRowsJ_ = 0;
     std::vector<int64_t> visibleLo_, visibleHi_;
+    uint64_t contentStamp_ = 0; // the volume's when the masks were made (they go to a cache)
     // Gradient shading: per normal code, the factor on the colour and the specular term.
     bool shade_ = false;
     std::shared_ptr<const std::vector<float>> shadeTableRef_; // shared between frames of a view
