@@ -133,9 +133,11 @@ Command addBenchCommand(CLI::App& fovea) {
     render->add_option("--csv", args->csv, "Write the table here (default: standard output)");
     render->add_option("--frames", args->frames, "Write each iteration's image here as PNG");
     render->add_option("--repeats", args->repeats, "Runs; render times are the fastest");
-    return {app, [args, render] {
-                if (!render->parsed()) fail("bench: expected a subcommand (render)");
-                return runBenchRender(*args);
+    auto thesis = std::make_shared<std::function<int()>>();
+    addBenchThesisCommand(*app, *thesis);
+    return {app, [args, render, thesis] {
+                if (render->parsed()) return runBenchRender(*args);
+                return (*thesis)();
             }};
 }
 

@@ -20,6 +20,8 @@ Command addValidateCommand(CLI::App& fovea);
 Command addPhantomCommand(CLI::App& fovea);
 Command addRenderCommand(CLI::App& fovea);
 Command addBenchCommand(CLI::App& fovea);
+// `bench thesis` under `bench`; `run` is set to what runs when it was chosen.
+void addBenchThesisCommand(CLI::App& bench, std::function<int()>& run);
 Command addServeCommand(CLI::App& fovea);
 Command addViewCommand(CLI::App& fovea);
 Command addRecordCommand(CLI::App& fovea);
