@@ -3,15 +3,19 @@
 
 #include <arpa/inet.h>
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <gtest/gtest.h>
+#include <map>
 #include <netinet/in.h>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <vector>
 
 using fovea::testing::TempDir;
 
@@ -40,8 +44,9 @@ CommandResult runFovea(const std::string& args) {
 } // namespace
 
 TEST(Cli, everyCommandHasHelp) {
-    for (const char* command : {"", "prep", "info", "plan", "export", "validate", "phantom",
-                                "render", "bench render", "serve", "view", "record", "replay"}) {
+    for (const char* command :
+         {"", "prep", "info", "plan", "export", "validate", "phantom", "render", "bench render",
+          "bench thesis", "serve", "view", "record", "replay"}) {
         const CommandResult run = runFovea(std::string(command) + " --help");
         EXPECT_EQ(run.status, 0) << command;
         EXPECT_NE(run.out.find("Usage"), std::string::npos) << command;
@@ -175,6 +180,120 @@ TEST(Cli, benchRenderWritesOneRowPerIterationOfEachScheme) {
     EXPECT_EQ(text.rfind("scheme,iteration,", 0), 0u);
     EXPECT_NE(text.find("\nregion-based,1,"), std::string::npos);
     EXPECT_NE(text.find("\ncoarse-to-fine,1,"), std::string::npos);
+}
+
+namespace {
+
+// A CSV with a header line, as rows of named fields.
+std::vector<std::map<std::string, std::string>> readCsv(const std::string& text) {
+    std::vector<std::vector<std::string>> lines;
+    std::istringstream in(text);
+    for (std::string line; std::getline(in, line);) {
+        std::vector<std::string> fields;
+        std::istringstream cells(line);
+        for (std::string cell; std::getline(cells, cell, ',');) fields.push_back(cell);
+        if (!line.empty() && line.back() == ',') fields.emplace_back();
+        lines.push_back(fields);
+    }
+    std::vector<std::map<std::string, std::string>> rows;
+    for (size_t i = 1; i < lines.size(); ++i) {
+        EXPECT_EQ(lines[i].size(), lines[0].size()) << "line " << i + 1;
+        std::map<std::string, std::string> row;
+        for (size_t c = 0; c < lines[0].size() && c < lines[i].size(); ++c)
+            row[lines[0][c]] = lines[i][c];
+        rows.push_back(row);
+    }
+    return rows;
+}
+
+} // namespace
+
+// The thesis's experiment in its shortest form: a phantom, one link slow enough that the order
+// of arrival shows (20 KB/s: about 0.3 s a scheme), both schemes through the real server and
+// client.
+TEST(Cli, benchThesisMeasuresEveryIterationOfBothSchemesOverAPacedLink) {
+    TempDir dir;
+    const std::string args = "bench thesis --source marschner-lobb:48x40x36:u8 --name ml "
+                             "--fovea 20,20,18 --fovea-size 8 --rates 20KB/s --size 48 "
+                             "--repeats 1 --work " +
+                             dir.file("work") + " --out " + dir.file("out");
+    CommandResult run = runFovea(args);
+    ASSERT_EQ(run.status, 0) << run.out;
+    EXPECT_NE(run.out.find("Time to first image"), std::string::npos) << run.out;
+    const auto rows = readCsv(fovea::testing::readFile(dir.file("out/thesis-ml.csv")));
+    std::map<std::string, std::vector<std::map<std::string, std::string>>> byScheme;
+    for (const auto& row : rows) {
+        EXPECT_EQ(row.at("volume"), "ml");
+        EXPECT_EQ(row.at("rate"), "20KB/s");
+        byScheme[row.at("scheme")].push_back(row);
+    }
+    ASSERT_EQ(byScheme.size(), 2u);
+    for (const auto& [scheme, its] : byScheme) {
+        ASSERT_EQ(its.size(), 2u) << scheme; // L = 2 iterations
+        int64_t bytes = 0, wire = 0;
+        double held = 0;
+        for (size_t i = 0; i < its.size(); ++i) {
+            EXPECT_EQ(std::stoi(its[i].at("iteration")), static_cast<int>(i + 1)) << scheme;
+            // Bytes rise with every non-empty iteration; the wire carries envelopes on top.
+            const int64_t b = std::stoll(its[i].at("cum_payload_bytes"));
+            const int64_t w = std::stoll(its[i].at("cum_wire_bytes"));
+            EXPECT_GT(b, bytes) << scheme << " iteration " << i + 1;
+            EXPECT_GT(w, b) << scheme;
+            EXPECT_GT(w, wire) << scheme;
+            bytes = b;
+            wire = w;
+            const double h = std::stod(its[i].at("held_s"));
+            EXPECT_GE(h, held) << scheme;
+            held = h;
+            EXPECT_GT(std::stod(its[i].at("render_s")), 0.0) << scheme;
+        }
+        // The whole schedule took about its wire bytes over the link (the bucket's burst and
+        // the poll interval aside).
+        EXPECT_GT(held, 0.5 * static_cast<double>(wire) / 20e3) << scheme;
+        EXPECT_LT(held, 2.0 * static_cast<double>(wire) / 20e3 + 0.5) << scheme;
+        const double psnrFovea = std::stod(its.back().at("psnr_fovea"));
+        EXPECT_TRUE(std::isfinite(psnrFovea)) << scheme;
+        EXPECT_GT(psnrFovea, 35.0) << scheme;
+        EXPECT_GT(std::stod(its.back().at("ssim_fovea")), 0.9) << scheme;
+    }
+    const auto& rb = byScheme.at("region-based");
+    const auto& ctf = byScheme.at("coarse-to-fine");
+    // Both schemes send the same node set.
+    EXPECT_EQ(rb.back().at("cum_blocks"), ctf.back().at("cum_blocks"));
+    EXPECT_EQ(rb.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes"));
+    // The thesis's trade-off: region-based has the fovea at full resolution first,
+    // coarse-to-fine a first image sooner.
+    EXPECT_LT(std::stod(rb.back().at("full_res_fovea_s")),
+              std::stod(ctf.back().at("full_res_fovea_s")));
+    EXPECT_LT(std::stod(ctf.back().at("first_image_s")), std::stod(rb.back().at("first_image_s")));
+
+    // A second run reuses the store it prepared.
+    run = runFovea(args);
+    ASSERT_EQ(run.status, 0) << run.out;
+    EXPECT_NE(run.out.find("reused"), std::string::npos) << run.out;
+}
+
+TEST(Cli, benchThesisRefusesBadArgumentsWithOneLine) {
+    TempDir dir;
+    const std::string out = " --work " + dir.file("w") + " --out " + dir.file("o");
+    const std::vector<std::string> cases = {
+        "--rates 0",
+        "--rates fast",
+        "--rates ,",
+        "--volume nosuch",
+        "--source x",
+        "--repeats 0",
+        "--fovea 1,2,3",
+        "--source marschner-lobb:24x24x24:u8 --fovea 1,1,1 --fovea-size 2 --name a/b",
+        "--source marschner-lobb:24x24x24:u8 --fovea 99,1,1 --fovea-size 2",
+        "--source " + dir.file("absent.nii") + " --fovea 1,1,1 --fovea-size 3",
+        "--data-dir " + dir.file("nowhere")};
+    for (const std::string& args : cases) {
+        const CommandResult run = runFovea("bench thesis " + args + out);
+        EXPECT_EQ(run.status, 1) << args << ": " << run.out;
+        EXPECT_EQ(run.out.rfind("fovea: error: ", 0), 0u) << args << ": " << run.out;
+        EXPECT_EQ(std::count(run.out.begin(), run.out.end(), '\n'), 1) << args << ": " << run.out;
+    }
 }
 
 namespace {

@@ -128,16 +128,17 @@ std::vector<std::string> splitList(const std::string& text) {
 
 std::unique_ptr<VolumeSource> openInput(const std::string& input) {
     if (isPhantomSpec(input)) return makePhantom(parsePhantomSpec(input));
-    if (!std::filesystem::exists(input))
-        fail("{}: not found (install Debian's mricron-data, or give --data-dir)", input);
+    if (!std::filesystem::exists(input)) fail("{}: not found", input);
     return openVolume(input);
 }
 
 // The store at `path` when it was made from `info` with the default options and is intact;
 // prepared afresh otherwise.
-void prepareIfNeeded(const std::string& source, const std::string& path) {
+void prepareIfNeeded(const std::string& source, const std::string& path,
+                     const FoveaRequest& fovea) {
     auto input = openInput(source);
     const VolumeInfo& info = input->info();
+    validateFovea(Layout(info.dims, PrepOptions{}.layout), fovea); // before any work
     if (std::filesystem::exists(path)) {
         try {
             const Store store = Store::open(path);
@@ -341,7 +342,7 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
                 const TransferFunction& tf) {
     std::filesystem::create_directories(args.work);
     const std::string path = args.work + "/" + setting.name + ".fvs";
-    prepareIfNeeded(setting.source, path);
+    prepareIfNeeded(setting.source, path, setting.fovea);
     const Store store = Store::open(path);
     const Layout& layout = store.layout();
     validateFovea(layout, setting.fovea);
@@ -475,6 +476,9 @@ int runBenchThesis(BenchThesisArgs args) {
             const auto it = std::find_if(known.begin(), known.end(),
                                          [&](const Setting& s) { return s.name == name; });
             if (it == known.end()) fail("--volume {}: expected ch2 or inia19", name);
+            if (!std::filesystem::exists(it->source))
+                fail("{}: not found (install Debian's mricron-data, or give --data-dir)",
+                     it->source);
             settings.push_back(*it);
         }
     }

@@ -1,0 +1,138 @@
+#!/usr/bin/python3
+"""Charts of `fovea bench thesis` (Debian's python3-matplotlib, hence /usr/bin/python3).
+
+Usage: plot_thesis.py OUTDIR CSV [CSV ...]
+
+For each CSV (one volume, docs/results/thesis-NAME.csv) writes OUTDIR/thesis-NAME-accuracy.png:
+PSNR in the fovea window (solid) and over the whole image (dashed) after each iteration, per
+scheme, against the time the image is shown (shown_s: held, then decoded and rendered) at each
+link rate, and against cumulative payload bytes (the same at every rate). Then
+OUTDIR/thesis-milestones.png: time to the first image and to the full-resolution fovea per scheme,
+rate and volume (bars, log scale)."""
+import csv
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+COLOURS = {"region-based": "tab:blue", "coarse-to-fine": "tab:orange",
+           "foveal-priority": "tab:green"}
+PSNR_CAP = 60.0  # identical images give +inf; drawn at the cap
+
+
+def load(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def ordered(values):
+    """Distinct values in order of first appearance."""
+    seen = []
+    for v in values:
+        if v not in seen:
+            seen.append(v)
+    return seen
+
+
+def psnr(text):
+    value = float(text)
+    return PSNR_CAP if math.isinf(value) else min(value, PSNR_CAP)
+
+
+def accuracy_chart(rows, name, out):
+    schemes = ordered(r["scheme"] for r in rows)
+    rates = ordered(r["rate"] for r in rows)
+    fig, axes = plt.subplots(1, len(rates) + 1, figsize=(4.2 * (len(rates) + 1), 4.0),
+                             sharey=True, squeeze=False)
+    axes = axes[0]
+    for col, rate in enumerate(rates + [None]):
+        ax = axes[col]
+        for scheme in schemes:
+            rs = [r for r in rows if r["scheme"] == scheme and r["rate"] == (rate or rates[0])]
+            if rate is None:
+                x = [int(r["cum_payload_bytes"]) / 1e3 for r in rs]
+            else:
+                x = [float(r["shown_s"]) for r in rs]
+            c = COLOURS.get(scheme)
+            ax.plot(x, [psnr(r["psnr_fovea"]) for r in rs], "o-", color=c,
+                    label=f"{scheme}, fovea window")
+            ax.plot(x, [psnr(r["psnr_image"]) for r in rs], "s--", color=c, alpha=0.6,
+                    label=f"{scheme}, whole image")
+            for xi, r in zip(x, rs):
+                ax.annotate(r["iteration"], (xi, psnr(r["psnr_fovea"])),
+                            textcoords="offset points", xytext=(3, 4), fontsize=7)
+        if rate is None:
+            ax.set_xlabel("cumulative payload (kB), any rate")
+            ax.set_title("against bytes", fontsize=9)
+        else:
+            ax.set_xlabel("time the image is shown (s)")
+            ax.set_title(f"link {rate}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("PSNR against the ray-cast truth (dB)")
+    axes[-1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{name}: accuracy after each iteration (numbers), through the real server and "
+                 f"client on emulated links", fontsize=10)
+    fig.tight_layout()
+    path = os.path.join(out, f"thesis-{name}-accuracy.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def milestone_chart(tables, out):
+    fig, axes = plt.subplots(1, len(tables), figsize=(6.0 * len(tables), 4.2), squeeze=False)
+    axes = axes[0]
+    for ax, (name, rows) in zip(axes, tables):
+        schemes = ordered(r["scheme"] for r in rows)
+        rates = ordered(r["rate"] for r in rows)
+        width = 0.8 / (2 * len(schemes))
+        for si, scheme in enumerate(schemes):
+            for mi, (column, label, hatch) in enumerate(
+                    (("first_image_s", "first image", ""),
+                     ("full_res_fovea_s", "full-res fovea", "//"))):
+                ys = []
+                for rate in rates:
+                    r = next(r for r in rows if r["scheme"] == scheme and r["rate"] == rate)
+                    ys.append(max(float(r[column]), 1e-4))
+                xs = [i + (2 * si + mi) * width - 0.4 + width / 2 for i in range(len(rates))]
+                ax.bar(xs, ys, width, color=COLOURS.get(scheme), hatch=hatch, alpha=0.85,
+                       edgecolor="black", linewidth=0.4, label=f"{scheme}: {label}")
+                for x, y in zip(xs, ys):
+                    ax.annotate(f"{y:.3g}", (x, y), ha="center", va="bottom", fontsize=6)
+        ax.set_xticks(range(len(rates)))
+        ax.set_xticklabels(rates)
+        ax.set_yscale("log")
+        ax.set_ylabel("seconds from the fovea request")
+        ax.set_title(name, fontsize=9)
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle("Time to the first image and to the full-resolution fovea", fontsize=10)
+    fig.tight_layout()
+    path = os.path.join(out, "thesis-milestones.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def main():
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    out = sys.argv[1]
+    os.makedirs(out, exist_ok=True)
+    tables = []
+    for path in sys.argv[2:]:
+        rows = load(path)
+        if not rows:
+            sys.exit(f"{path}: no rows")
+        name = rows[0]["volume"]
+        tables.append((name, rows))
+        print(accuracy_chart(rows, name, out))
+    print(milestone_chart(tables, out))
+
+
+if __name__ == "__main__":
+    main()
