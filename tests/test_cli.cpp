@@ -283,6 +283,7 @@ TEST(Cli, benchThesisRefusesBadArgumentsWithOneLine) {
         "--volume nosuch",
         "--source x",
         "--repeats 0",
+        "--tf no-such-preset",
         "--fovea 1,2,3",
         "--source marschner-lobb:24x24x24:u8 --fovea 1,1,1 --fovea-size 2 --name a/b",
         "--source marschner-lobb:24x24x24:u8 --fovea 99,1,1 --fovea-size 2",

@@ -1,14 +1,16 @@
 #!/usr/bin/python3
 """Charts of `fovea bench thesis` (Debian's python3-matplotlib, hence /usr/bin/python3).
 
-Usage: plot_thesis.py OUTDIR CSV [CSV ...]
+Usage: plot_thesis.py [--frames DIR] OUTDIR CSV [CSV ...]
 
 For each CSV (one volume, docs/results/thesis-NAME.csv) writes OUTDIR/thesis-NAME-accuracy.png:
 PSNR in the fovea window (solid) and over the whole image (dashed) after each iteration, per
 scheme, against the time the image is shown (shown_s: held, then decoded and rendered) at each
 link rate, and against cumulative payload bytes (the same at every rate). Then
 OUTDIR/thesis-milestones.png: time to the first image and to the full-resolution fovea per scheme,
-rate and volume (bars, log scale)."""
+rate and volume (bars, log scale). With --frames (the directory `fovea bench thesis --frames`
+wrote), also OUTDIR/thesis-NAME-iterations.png: each scheme's image after each iteration beside
+the truth, as the thesis's Figures 11-14."""
 import csv
 import math
 import os
@@ -118,19 +120,62 @@ def milestone_chart(tables, out):
     return path
 
 
+def iterations_figure(rows, name, frames, out):
+    import matplotlib.image as mpimg
+
+    schemes = ordered(r["scheme"] for r in rows)
+    rate = rows[0]["rate"]
+    counts = {s: len([r for r in rows if r["scheme"] == s and r["rate"] == rate])
+              for s in schemes}
+    columns = max(counts.values()) + 1
+    fig, axes = plt.subplots(len(schemes), columns, figsize=(2.4 * columns, 2.9 * len(schemes)),
+                             squeeze=False)
+    for si, scheme in enumerate(schemes):
+        rs = [r for r in rows if r["scheme"] == scheme and r["rate"] == rate]
+        for c in range(columns):
+            ax = axes[si][c]
+            ax.axis("off")
+            if c == 0:
+                path = os.path.join(frames, f"{name}-truth.png")
+                title = "truth (ray cast)" if si == 0 else ""
+            elif c <= len(rs):
+                r = rs[c - 1]
+                path = os.path.join(frames, f"{name}-{scheme}-{r['iteration']}.png")
+                title = (f"{scheme} {r['iteration']}: {int(r['cum_blocks'])} BLKs\n"
+                         f"PSNR {float(r['psnr_fovea']):.1f}/{float(r['psnr_image']):.1f} dB")
+            else:
+                continue
+            if os.path.exists(path):
+                ax.imshow(mpimg.imread(path))
+            ax.set_title(title, fontsize=7)
+    fig.suptitle(f"{name}: the image after each iteration (PSNR fovea window / whole image)",
+                 fontsize=9)
+    fig.tight_layout()
+    path = os.path.join(out, f"thesis-{name}-iterations.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def main():
-    if len(sys.argv) < 3:
+    args = sys.argv[1:]
+    frames = None
+    if len(args) >= 2 and args[0] == "--frames":
+        frames, args = args[1], args[2:]
+    if len(args) < 2:
         sys.exit(__doc__)
-    out = sys.argv[1]
+    out = args[0]
     os.makedirs(out, exist_ok=True)
     tables = []
-    for path in sys.argv[2:]:
+    for path in args[1:]:
         rows = load(path)
         if not rows:
             sys.exit(f"{path}: no rows")
         name = rows[0]["volume"]
         tables.append((name, rows))
         print(accuracy_chart(rows, name, out))
+        if frames:
+            print(iterations_figure(rows, name, frames, out))
     print(milestone_chart(tables, out))
 
 

@@ -78,6 +78,7 @@ struct Setting {
     std::string about;  // what it is, for the output
     FoveaRequest fovea;
     const ThesisTable* thesis = nullptr;
+    std::string tf = "mri-grey"; // unless --tf says otherwise
 };
 
 std::vector<Setting> presets(const std::string& dataDir) {
@@ -87,14 +88,18 @@ std::vector<Setting> presets(const std::string& dataDir) {
          "human head (thesis: 'cross-section of human head', 256^3): ch2.nii.gz, the MNI "
          "Colin27 T1 MRI head of Debian's mricron-data",
          {{100, 105, 75}, 50},
-         &kTable3},
+         &kTable3,
+         "mri-grey"},
         {"inia19",
          dataDir + "/inia19-t1-brain.nii.gz",
          "in the role of the thesis's 'human dummy' (256^3, not published): "
          "inia19-t1-brain.nii.gz, the INIA19 rhesus macaque T1 brain template of Debian's "
          "mricron-data (float32, 0.5 mm)",
          {{80, 150, 100}, 50},
-         &kTable4},
+         &kTable4,
+         // Dimmer than ch2 under mri-grey (no bright scalp), but an opaque surface preset
+         // (mri-skin) would hide the fovea behind coarse shells: the images' peaks are printed.
+         "mri-grey"},
     };
 }
 
@@ -109,7 +114,7 @@ struct BenchThesisArgs {
     std::string dataDir = "/usr/share/mricron/templates";
     std::string view = "0,0";
     int size = 256;
-    std::string tf = "mri-grey";
+    std::string tf; // empty: each setting's own
     int repeats = 3;
     int cap = 120;
     std::string frames; // where each iteration's image goes as PNG (empty: nowhere)
@@ -197,9 +202,21 @@ std::string decibels(double db) {
     return std::isinf(db) ? "inf" : fmt::format("{:.1f}", db);
 }
 
+// The brightest channel of the truth over black and its mean: PSNR is taken against a peak of
+// 1, so a dim image scores higher for the same relative error.
+std::pair<double, double> brightness(const Image& image) {
+    const std::vector<uint8_t> rgb = toRgb8(image);
+    double peak = 0, sum = 0;
+    for (uint8_t v : rgb) {
+        peak = std::max(peak, v / 255.0);
+        sum += v / 255.0;
+    }
+    return {peak, rgb.empty() ? 0.0 : sum / static_cast<double>(rgb.size())};
+}
+
 void printTable(const Setting& setting, const Store& store, const std::vector<Run>& runs,
                 const std::vector<std::string>& rates, const View& view, const TransferFunction& tf,
-                const PixelWindow& window, int repeats) {
+                const PixelWindow& window, int repeats, const Image& truth) {
     const StoreHeader& h = store.header();
     const Layout& layout = store.layout();
     fmt::print("\n== {}: {}\n", setting.thesis ? setting.thesis->name : setting.name,
@@ -215,14 +232,18 @@ void printTable(const Setting& setting, const Store& store, const std::vector<Ru
                "client's decode + progressive update of it (fastest of {}). Seconds.\n",
                view.yawDegrees, view.pitchDegrees, view.width, view.height, tf.name, window.x0,
                window.x1, window.y0, window.y1, repeats);
+    const auto [peak, mean] = brightness(truth);
+    fmt::print(
+        "   The truth (ray cast of the whole volume) peaks at {:.2f} with mean {:.3f}; PSNR is "
+        "against a peak of 1.\n",
+        peak, mean);
     const auto find = [&](Scheme scheme, const std::string& rate) -> const Run* {
         for (const Run& r : runs)
             if (r.scheme == scheme && r.rate == rate) return &r;
         return nullptr;
     };
-    fmt::print("\n   {:<13} {:<9} {:>9} {:>20}   {:<16}", "", "", "Data amount", "",
-               "Transmit/Render");
-    fmt::print("\n   {:<13} {:<9} {:>9} {:>20}   {:<16}", "", "", "thesis", "ours", "thesis");
+    fmt::print("\n   {:<23} {:<30}   {}\n", "", "Data amount", "Transmit/Render time (s)");
+    fmt::print("   {:<23} {:<9} {:<20}   {:<16}", "", "thesis", "ours", "thesis");
     for (const std::string& rate : rates) fmt::print(" {:<16}", rate);
     fmt::print(" {:>17} {:>13}\n", "PSNR fovea/whole", "SSIM f/w");
     const size_t iterations = runs.empty() ? 0 : runs.front().rows.size();
@@ -338,8 +359,8 @@ void writeCsv(const std::string& path, const Setting& setting, const std::vector
 }
 
 void runSetting(const Setting& setting, const BenchThesisArgs& args,
-                const std::vector<std::string>& rates, const View& viewIn,
-                const TransferFunction& tf) {
+                const std::vector<std::string>& rates, const View& viewIn) {
+    const TransferFunction tf = loadTransferFunction(args.tf.empty() ? setting.tf : args.tf);
     std::filesystem::create_directories(args.work);
     const std::string path = args.work + "/" + setting.name + ".fvs";
     prepareIfNeeded(setting.source, path, setting.fovea);
@@ -427,7 +448,7 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
     std::filesystem::create_directories(args.out);
     const std::string csv = args.out + "/thesis-" + setting.name + ".csv";
     writeCsv(csv, setting, runs);
-    printTable(setting, store, runs, rates, view, tf, window, args.repeats);
+    printTable(setting, store, runs, rates, view, tf, window, args.repeats, truth);
     fmt::print("   wrote {}\n", csv);
 }
 
@@ -445,7 +466,7 @@ int runBenchThesis(BenchThesisArgs args) {
     std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
     view.width = view.height = args.size;
     validateView(view);
-    const TransferFunction tf = loadTransferFunction(args.tf);
+    if (!args.tf.empty()) (void)loadTransferFunction(args.tf); // refused before any work
 
     std::vector<std::string> rates =
         splitList(args.rates.empty() ? (args.quick ? kShortRate : kDefaultRates) : args.rates);
@@ -482,7 +503,7 @@ int runBenchThesis(BenchThesisArgs args) {
             settings.push_back(*it);
         }
     }
-    for (const Setting& setting : settings) runSetting(setting, args, rates, view, tf);
+    for (const Setting& setting : settings) runSetting(setting, args, rates, view);
     return 0;
 }
 
@@ -511,8 +532,7 @@ void addBenchThesisCommand(CLI::App& bench, std::function<int()>& run) {
         ->capture_default_str();
     app->add_option("--view", args->view, "Yaw,pitch in degrees")->capture_default_str();
     app->add_option("--size", args->size, "Image side in pixels")->capture_default_str();
-    app->add_option("--tf", args->tf, "Transfer function preset or JSON file")
-        ->capture_default_str();
+    app->add_option("--tf", args->tf, "Transfer function preset or JSON file (default: mri-grey)");
     app->add_option("--repeats", args->repeats, "Renders per iteration; times are the fastest")
         ->capture_default_str();
     app->add_option("--cap", args->cap, "Seconds a run may take before it counts as failed")
