@@ -97,10 +97,21 @@ std::vector<Setting> presets(const std::string& dataDir) {
          "mricron-data (float32, 0.5 mm)",
          {{80, 150, 100}, 50},
          &kTable4,
-         // Dimmer than ch2 under mri-grey (no bright scalp), but an opaque surface preset
-         // (mri-skin) would hide the fovea behind coarse shells: the images' peaks are printed.
-         "mri-grey"},
+         // Under mri-grey this skull-stripped brain peaks at 0.20 (no bright scalp), which would
+         // flatter its PSNR by some 14 dB; mri-grey on a value axis 3x shorter gives ch2's
+         // brightness (peak 0.79, mean 0.19). An opaque surface preset (mri-skin) would hide
+         // the fovea behind the coarse shells in front of it.
+         "mri-grey-x3"},
     };
+}
+
+// A preset, a JSON file, or mri-grey-x3: mri-grey with every control point's value divided by 3.
+TransferFunction settingTransferFunction(const std::string& name) {
+    if (name != "mri-grey-x3") return loadTransferFunction(name);
+    TransferFunction tf = transferFunctionPreset("mri-grey");
+    for (TransferFunction::Point& p : tf.points) p.value /= 3;
+    tf.name = name;
+    return tf;
 }
 
 struct BenchThesisArgs {
@@ -360,7 +371,7 @@ void writeCsv(const std::string& path, const Setting& setting, const std::vector
 
 void runSetting(const Setting& setting, const BenchThesisArgs& args,
                 const std::vector<std::string>& rates, const View& viewIn) {
-    const TransferFunction tf = loadTransferFunction(args.tf.empty() ? setting.tf : args.tf);
+    const TransferFunction tf = settingTransferFunction(args.tf.empty() ? setting.tf : args.tf);
     std::filesystem::create_directories(args.work);
     const std::string path = args.work + "/" + setting.name + ".fvs";
     prepareIfNeeded(setting.source, path, setting.fovea);
@@ -466,7 +477,7 @@ int runBenchThesis(BenchThesisArgs args) {
     std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
     view.width = view.height = args.size;
     validateView(view);
-    if (!args.tf.empty()) (void)loadTransferFunction(args.tf); // refused before any work
+    if (!args.tf.empty()) (void)settingTransferFunction(args.tf); // refused before any work
 
     std::vector<std::string> rates =
         splitList(args.rates.empty() ? (args.quick ? kShortRate : kDefaultRates) : args.rates);
@@ -532,7 +543,10 @@ void addBenchThesisCommand(CLI::App& bench, std::function<int()>& run) {
         ->capture_default_str();
     app->add_option("--view", args->view, "Yaw,pitch in degrees")->capture_default_str();
     app->add_option("--size", args->size, "Image side in pixels")->capture_default_str();
-    app->add_option("--tf", args->tf, "Transfer function preset or JSON file (default: mri-grey)");
+    app->add_option(
+        "--tf", args->tf,
+        "Transfer function preset, JSON file or mri-grey-x3 (default: mri-grey for ch2 and "
+        "--source, mri-grey-x3 for inia19)");
     app->add_option("--repeats", args->repeats, "Renders per iteration; times are the fastest")
         ->capture_default_str();
     app->add_option("--cap", args->cap, "Seconds a run may take before it counts as failed")
