@@ -10,7 +10,8 @@ link rate, and against cumulative payload bytes (the same at every rate). Then
 OUTDIR/thesis-milestones.png: time to the first image and to the full-resolution fovea per scheme,
 rate and volume (bars, log scale). With --frames (the directory `fovea bench thesis --frames`
 wrote), also OUTDIR/thesis-NAME-iterations.png: each scheme's image after each iteration beside
-the truth, as the thesis's Figures 11-14."""
+the truth, as the thesis's Figures 11-14. And OUTDIR/thesis-tables.md: the tables (ours beside
+the thesis's, which the CSV carries) in Markdown, for docs/RESULTS.md."""
 import csv
 import math
 import os
@@ -157,6 +158,83 @@ def iterations_figure(rows, name, frames, out):
     return path
 
 
+def fmt_s(value):
+    return "-" if value == "" else f"{float(value):.4f}"
+
+
+def markdown_tables(tables, out):
+    lines = []
+    for name, rows in tables:
+        schemes = ordered(r["scheme"] for r in rows)
+        rates = ordered(r["rate"] for r in rows)
+        lines.append(f"### {name}\n")
+        head = ["iteration", "scheme", "thesis blocks", "our blocks", "our kB",
+                "thesis transmit/render s"] + [f"{rate} transmit/render s" for rate in rates] + [
+                "PSNR fovea/whole dB", "SSIM fovea/whole"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        its = ordered(r["iteration"] for r in rows)
+        summary = {}
+        for it in its + ["all"]:
+            for scheme in schemes:
+                by_rate = {}
+                for rate in rates:
+                    rs = [r for r in rows if r["scheme"] == scheme and r["rate"] == rate]
+                    by_rate[rate] = rs
+                first = by_rate[rates[0]]
+                if it == "all":
+                    r = first[-1]
+                    tb = [x["thesis_blocks"] for x in first]
+                    thesis_blocks = str(sum(int(b) for b in tb)) if all(tb) else "-"
+                    tt = [x["thesis_transmit_s"] for x in first]
+                    tr = [x["thesis_render_s"] for x in first]
+                    thesis = (f"{sum(float(t) for t in tt):.4f}/{sum(float(t) for t in tr):.4f}"
+                              if all(tt) else "-")
+                    ours = [f"{float(rs[-1]['held_s']):.4f}/"
+                            f"{sum(float(x['decode_s']) + float(x['render_s']) for x in rs):.4f}"
+                            for rs in by_rate.values()]
+                    blocks, kb = r["cum_blocks"], int(r["cum_payload_bytes"]) / 1e3
+                else:
+                    r = next(x for x in first if x["iteration"] == it)
+                    thesis_blocks = r["thesis_blocks"] or "-"
+                    thesis = (f"{fmt_s(r['thesis_transmit_s'])}/{fmt_s(r['thesis_render_s'])}"
+                              if r["thesis_blocks"] else "-")
+                    ours = []
+                    for rs in by_rate.values():
+                        x = next(x for x in rs if x["iteration"] == it)
+                        ours.append(f"{float(x['transmit_s']):.4f}/"
+                                    f"{float(x['decode_s']) + float(x['render_s']):.4f}")
+                    blocks, kb = r["blocks"], int(r["payload_bytes"]) / 1e3
+                label = "summary" if it == "all" else it
+                cells = [label, scheme, thesis_blocks, blocks, f"{kb:.1f}", thesis] + ours + [
+                    f"{float(r['psnr_fovea']):.1f}/{float(r['psnr_image']):.1f}",
+                    f"{float(r['ssim_fovea']):.3f}/{float(r['ssim_image']):.3f}"]
+                lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+        lines.append("")
+        lines.append("Time to the first image / to the full-resolution fovea (s):\n")
+        head = ["scheme", "thesis"] + rates
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for scheme in schemes:
+            first = [r for r in rows if r["scheme"] == scheme and r["rate"] == rates[0]]
+            thesis = "-"
+            if all(x["thesis_transmit_s"] for x in first):
+                t1 = float(first[0]["thesis_transmit_s"])
+                total = sum(float(x["thesis_transmit_s"]) for x in first)
+                thesis = (f"{t1:.4f}/{t1:.4f}" if scheme == "region-based"
+                          else f"{t1:.4f}/{total:.4f}")
+            cells = [scheme, thesis]
+            for rate in rates:
+                r = next(r for r in rows if r["scheme"] == scheme and r["rate"] == rate)
+                cells.append(f"{float(r['first_image_s']):.4f}/{float(r['full_res_fovea_s']):.4f}")
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    path = os.path.join(out, "thesis-tables.md")
+    with open(path, "w") as f:
+        f.write("\n".join(lines))
+    return path
+
+
 def main():
     args = sys.argv[1:]
     frames = None
@@ -177,6 +255,7 @@ def main():
         if frames:
             print(iterations_figure(rows, name, frames, out))
     print(milestone_chart(tables, out))
+    print(markdown_tables(tables, out))
 
 
 if __name__ == "__main__":
