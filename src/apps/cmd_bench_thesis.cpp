@@ -148,13 +148,14 @@ std::unique_ptr<VolumeSource> openInput(const std::string& input) {
     return openVolume(input);
 }
 
-// The store at `path` when it was made from `info` with the default options and is intact;
-// prepared afresh otherwise.
+// Keeps the store at `path` when its header says it was made from `source` (same extent,
+// spacing, type and description) with the default options, and every checksum holds; prepares
+// it afresh otherwise. The fovea is checked against the source first, before any work.
 void prepareIfNeeded(const std::string& source, const std::string& path,
                      const FoveaRequest& fovea) {
     auto input = openInput(source);
     const VolumeInfo& info = input->info();
-    validateFovea(Layout(info.dims, PrepOptions{}.layout), fovea); // before any work
+    validateFovea(Layout(info.dims, PrepOptions{}.layout), fovea);
     if (std::filesystem::exists(path)) {
         try {
             const Store store = Store::open(path);
