@@ -37,6 +37,8 @@ struct ViewArgs {
     std::string script;
     double seconds = 0;
     bool json = false;
+    bool noCull = false;
+    bool deferSubPixel = false;
 };
 
 std::vector<std::string> overlayLines(const ViewStatus& s) {
@@ -44,7 +46,11 @@ std::vector<std::string> overlayLines(const ViewStatus& s) {
     lines.push_back(fmt::format("fovea {},{},{}  size {}  {}  epoch {}", s.fovea.centre[0],
                                 s.fovea.centre[1], s.fovea.centre[2], s.fovea.size,
                                 schemeName(s.scheme), s.epoch));
-    lines.push_back(fmt::format("fovea at full resolution {:.0f}%", 100 * s.foveaFullResolution));
+    lines.push_back(
+        s.foveaCulled > 0
+            ? fmt::format("fovea at full resolution {:.0f}% ({:.0f}% culled: transparent)",
+                          100 * s.foveaFullResolution, 100 * s.foveaCulled)
+            : fmt::format("fovea at full resolution {:.0f}%", 100 * s.foveaFullResolution));
     std::string layers = "layers held:";
     for (size_t i = s.shellLayers.size(); i-- > 0;) {
         const auto [coarsest, finest] = s.shellLayers[i];
@@ -86,6 +92,8 @@ int runView(const ViewArgs& args) {
     o.scheme = *scheme;
     o.view = parseViewOptions(args.view, args.image, args.zoom);
     o.tf = loadTransferFunction(args.tf);
+    o.cull = !args.noCull;
+    o.deferSubPixel = args.deferSubPixel;
     if (args.threads < 1 || args.threads > 64) fail("--threads {}: expected 1 to 64", args.threads);
     o.render.threads = args.threads;
     if (args.foveaIntervalMs < 0) fail("--fovea-interval {}: must be >= 0", args.foveaIntervalMs);
@@ -212,6 +220,10 @@ Command addViewCommand(CLI::App& fovea) {
     app->add_option("--zoom", args->zoom, "1 fits the volume's largest side");
     app->add_option("--tf", args->tf, "Transfer function preset or JSON file")
         ->capture_default_str();
+    app->add_flag("--no-cull", args->noCull,
+                  "Do not send the transfer function: every node comes, transparent ones too");
+    app->add_flag("--defer-subpixel", args->deferSubPixel,
+                  "Send the pixel size: nodes finer than a pixel come last");
     app->add_option("--threads", args->threads, "Render threads");
     app->add_option("--fovea-interval", args->foveaIntervalMs,
                     "At most one fovea request per this many ms")

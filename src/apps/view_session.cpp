@@ -2,6 +2,7 @@
 
 #include "error.h"
 #include "metrics.h"
+#include "view_culling.h"
 
 #include <algorithm>
 #include <cmath>
@@ -95,6 +96,11 @@ std::array<int64_t, 3> ViewSession::voxelAtPixel(double px, double py) const {
 
 void ViewSession::setView(const View& view) {
     validateView(view);
+    // A new zoom defers another set of nodes: ask again, so a zoomed-in view gets its detail.
+    if (options_.deferSubPixel && !requests_.empty() &&
+        makeCamera(view, layout().dims(), client_.volumeMeta().spacing).pixelMm !=
+            requests_.back().pixelMm)
+        pending_ = true;
     options_.view = view;
     renderer_.setView(view);
     dirty_ = true;
@@ -104,30 +110,60 @@ void ViewSession::setTransferFunction(const TransferFunction& tf) {
     options_.tf = tf;
     renderer_.setTransferFunction(tf);
     dirty_ = true;
+    // What the old function culled the new one may show: ask for the fovea again with it.
+    if (options_.cull && !requests_.empty()) pending_ = true;
 }
 
-ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epoch) const {
+ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epoch,
+                                              double pixelMm) const {
     Request r;
     r.wanted = wanted;
     r.epoch = epoch;
     r.sent = Clock::now();
     r.bytesAtStart = client_.stats().bytes;
-    const Schedule schedule = makeSchedule(layout(), wanted.request, wanted.scheme);
-    r.all = keysOf(schedule);
+    r.pixelMm = pixelMm;
+    Schedule schedule = makeSchedule(layout(), wanted.request, wanted.scheme);
     if (!schedule.iterations.empty()) r.firstImage = schedule.iterations.front();
+    // As the server puts off what is finer than a pixel (culling only leaves nodes out).
+    deferSubPixel(schedule, layout(), client_.volumeMeta().spacing, pixelMm);
+    r.all = keysOf(schedule);
+    for (size_t i = 0; i < schedule.iterations.size(); ++i)
+        for (const NodeKey& key : schedule.iterations[i])
+            r.iterationOf[key] = static_cast<int>(i + 1);
     // Region-based's first iteration is exactly the fovea at full resolution with its ancestors.
     const Schedule regions = makeSchedule(layout(), wanted.request, Scheme::RegionBased);
     if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
     return r;
 }
 
+bool ViewSession::culled(const Request& r, const NodeKey& key) const {
+    const auto& progress = client_.epochProgress();
+    if (!progress || progress->epoch != r.epoch || client_.holds(key)) return false;
+    const auto it = r.iterationOf.find(key);
+    return it != r.iterationOf.end() && it->second <= progress->iterationsDone();
+}
+
+bool ViewSession::arrived(const Request& r, const NodeKey& key) const {
+    return client_.holds(key) || culled(r, key);
+}
+
+ViewNeeds ViewSession::needs() const {
+    ViewNeeds n;
+    if (options_.cull) n.cull = options_.tf;
+    if (options_.deferSubPixel)
+        n.pixelMm =
+            makeCamera(options_.view, layout().dims(), client_.volumeMeta().spacing).pixelMm;
+    return n;
+}
+
 void ViewSession::sendFovea() {
     const Clock::time_point now = Clock::now();
     if (!pending_ || now - lastSent_ < options_.foveaInterval) return;
     lastSent_ = now;
+    const ViewNeeds sentNeeds = needs();
     wire::FoveaAccepted accepted;
     try {
-        accepted = client_.setFovea(wanted_.request, wanted_.scheme);
+        accepted = client_.setFovea(wanted_.request, wanted_.scheme, sentNeeds);
     } catch (const Error& e) {
         // At the start the caller hears of it; later the server is away (the client
         // reconnects) and the request goes again after an interval.
@@ -135,8 +171,9 @@ void ViewSession::sendFovea() {
         return;
     }
     pending_ = false;
-    Request r = makeRequest(wanted_, accepted.epoch);
+    Request r = makeRequest(wanted_, accepted.epoch, sentNeeds.pixelMm);
     r.scheduled = accepted.nodesScheduled;
+    if (!requests_.empty()) requests_.back().iterationOf.clear(); // superseded
     requests_.push_back(std::move(r));
     renderer_.setFovea(layout(), wanted_.request);
     shells_ = wanted_.request;
@@ -154,10 +191,14 @@ void ViewSession::follow() {
     }
     if (requests_.empty() || requests_.back().epoch < stream->epoch) {
         // Another viewer's fovea: its milestones count from when we saw it.
-        Request r = makeRequest({stream->request, stream->scheme}, stream->epoch);
+        const auto& progress = client_.epochProgress();
+        const double pixelMm =
+            progress && progress->epoch == stream->epoch ? progress->pixelMm : 0.0;
+        Request r = makeRequest({stream->request, stream->scheme}, stream->epoch, pixelMm);
         // As the server counts for its requester: the nodes not yet held, still to come.
         r.scheduled = static_cast<uint64_t>(std::count_if(
             r.all.begin(), r.all.end(), [&](const NodeKey& k) { return !client_.holds(k); }));
+        if (!requests_.empty()) requests_.back().iterationOf.clear();
         requests_.push_back(std::move(r));
     }
     if (!shells_ || shells_->centre != stream->request.centre ||
@@ -172,9 +213,14 @@ void ViewSession::noteMilestones() {
     if (requests_.empty()) return;
     Request& r = requests_.back();
     const double ms = msSince(r.sent);
-    if (!r.firstImageMs && client_.holdsAll(r.firstImage)) r.firstImageMs = ms;
-    if (!r.fullResolutionMs && client_.holdsAll(r.fullResolution)) r.fullResolutionMs = ms;
-    if (!r.completeMs && client_.holdsAll(r.all)) {
+    // A node of the fovea's schedule that never came is culled once its iteration is done.
+    const auto allArrived = [&](const std::vector<NodeKey>& keys) {
+        return std::all_of(keys.begin(), keys.end(),
+                           [&](const NodeKey& k) { return arrived(r, k); });
+    };
+    if (!r.firstImageMs && allArrived(r.firstImage)) r.firstImageMs = ms;
+    if (!r.fullResolutionMs && allArrived(r.fullResolution)) r.fullResolutionMs = ms;
+    if (!r.completeMs && allArrived(r.all)) {
         r.completeMs = ms;
         r.bytes = client_.stats().bytes - r.bytesAtStart;
     }
@@ -220,7 +266,8 @@ ViewStatus ViewSession::status() const {
     const LayeredVolume& v = client_.volume();
     const int64_t side = v.cellSide();
     const Dims& dims = layout().dims();
-    int64_t inFovea = 0, fullInFovea = 0;
+    int64_t inFovea = 0, fullInFovea = 0, culledInFovea = 0;
+    const Request* request = requests_.empty() ? nullptr : &requests_.back();
     for (int64_t cz = 0; cz * side < dims[2]; ++cz)
         for (int64_t cy = 0; cy * side < dims[1]; ++cy)
             for (int64_t cx = 0; cx * side < dims[0]; ++cx) {
@@ -245,10 +292,19 @@ ViewStatus ViewSession::status() const {
                 }
                 if (shell + 1 == shells.size()) {
                     ++inFovea;
-                    if (layer == s.maxLayer) ++fullInFovea;
+                    // A cell is one finest node's footprint: culled, nothing finer comes.
+                    const NodeKey finestNode{s.maxLayer - 1, static_cast<int32_t>(cx),
+                                             static_cast<int32_t>(cy), static_cast<int32_t>(cz)};
+                    if (layer == s.maxLayer) {
+                        ++fullInFovea;
+                    } else if (request && s.maxLayer > 0 && culled(*request, finestNode)) {
+                        ++fullInFovea;
+                        ++culledInFovea;
+                    }
                 }
             }
     s.foveaFullResolution = inFovea ? static_cast<double>(fullInFovea) / inFovea : 0;
+    s.foveaCulled = inFovea ? static_cast<double>(culledInFovea) / inFovea : 0;
     return s;
 }
 
@@ -263,6 +319,7 @@ nlohmann::json ViewSession::summary() const {
                             {"scheme", schemeName(r.wanted.scheme)},
                             {"epoch", r.epoch},
                             {"nodes_scheduled", r.scheduled},
+                            {"pixel_mm", r.pixelMm},
                             {"first_image_ms", optional(r.firstImageMs)},
                             {"full_res_fovea_ms", optional(r.fullResolutionMs)},
                             {"complete_ms", optional(r.completeMs)},
@@ -284,6 +341,7 @@ nlohmann::json ViewSession::summary() const {
                                           ? nlohmann::json(nullptr)
                                           : optional(requests_.front().fullResolutionMs)},
         {"complete", complete()},
+        {"cull", options_.cull},
         {"resend_requests", c.resendRequests},
         {"bad_messages", c.badMessages},
         {"reconnects", c.reconnects},

@@ -7,6 +7,7 @@
 #include "view.h"
 
 #include <chrono>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -31,6 +32,11 @@ struct ViewSessionOptions {
     // At most one SetFovea per interval: a mouse sends hundreds of moves a second, and each one
     // starts a new epoch on the server. The latest move waits and goes out when the time comes.
     std::chrono::milliseconds foveaInterval{100};
+    // Send the transfer function with each fovea, so the server leaves out the nodes it shows
+    // as wholly transparent (a new function sends the fovea again).
+    bool cull = false;
+    // Send the view's pixel size, so the server sends the nodes finer than a pixel last.
+    bool deferSubPixel = false;
 };
 
 // What the overlay shows.
@@ -39,7 +45,10 @@ struct ViewStatus {
     Scheme scheme = Scheme::RegionBased;
     uint32_t epoch = 0;
     int maxLayer = 0;
-    double foveaFullResolution = 0; // of the fovea's cells, those held at layer L
+    // Of the fovea's cells, those held at layer L or known to have nothing finer to come (their
+    // finest node was culled: transparent under the transfer function), and the latter alone.
+    double foveaFullResolution = 0;
+    double foveaCulled = 0;
     // Per shell i (0 outermost .. L the fovea): the coarsest and finest layer held, -1 if none.
     std::vector<std::pair<int, int>> shellLayers;
     std::vector<int64_t> shellCells; // cells of each shell (0: the shell is empty)
@@ -98,11 +107,19 @@ private:
         Clock::time_point sent;
         uint64_t bytesAtStart = 0;
         std::vector<NodeKey> firstImage, fullResolution, all;
+        // Each node's iteration in the schedule as the server makes it (deferral included), to
+        // tell a culled node from a late one; cleared once the request is done with.
+        std::map<NodeKey, int> iterationOf;
         std::optional<double> firstImageMs, fullResolutionMs, completeMs;
         uint64_t bytes = 0; // received until complete
+        double pixelMm = 0; // the deferral it was sent with (0: none)
     };
-    // A request's milestone node sets, timed from now.
-    Request makeRequest(const Wanted& wanted, uint32_t epoch) const;
+    // A request's milestone node sets, timed from now; pixelMm is the deferral it was sent with.
+    Request makeRequest(const Wanted& wanted, uint32_t epoch, double pixelMm) const;
+    // The node is held, or its iteration of request r has all arrived without it (culled).
+    bool arrived(const Request& r, const NodeKey& key) const;
+    bool culled(const Request& r, const NodeKey& key) const;
+    ViewNeeds needs() const; // what goes with a SetFovea: transfer function, pixel size
     void sendFovea();
     void follow(); // the renderer's shells follow the stream's newest fovea
     void noteMilestones();

@@ -38,6 +38,7 @@ core_sources = files(
   'shear_warp.cpp',
   'progressive.cpp',
   'foveated_render.cpp',
+  'view_culling.cpp',
 )
 
 core_deps = [zlib_dep, zstd_dep, xxhash_dep, fmt_dep, json_dep, png_dep, threads_dep]

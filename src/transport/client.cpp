@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <fmt/core.h>
+#include <limits>
 #include <random>
 #include <utility>
 
@@ -155,14 +156,37 @@ wire::Joined Client::join(const std::string& stream, const std::string& volume, 
     return joined;
 }
 
-wire::FoveaAccepted Client::setFovea(const FoveaRequest& request, Scheme scheme) {
+int EpochProgress::iterationsDone() const {
+    if (complete()) return std::numeric_limits<int>::max();
+    int done = 0;
+    for (const auto& [iteration, last] : iterationLast)
+        if (last < through) done = std::max(done, iteration);
+    return done;
+}
+
+wire::FoveaAccepted Client::setFovea(const FoveaRequest& request, Scheme scheme,
+                                     const ViewNeeds& needs) {
     wire::SetFovea set;
     set.stream = stream_;
     set.centre = request.centre;
     set.size = request.size;
     set.scheme = scheme;
+    set.pixelMm = needs.pixelMm;
+    std::optional<TransparencyTest> cull;
+    if (needs.cull) {
+        set.tfUnits = needs.cull->units == TransferFunction::Units::Physical
+                          ? wire::TfUnits::Physical
+                          : wire::TfUnits::Normalized;
+        for (const TransferFunction::Point& p : needs.cull->points)
+            set.transferFunction.push_back({p.value, p.r, p.g, p.b, p.a});
+        // As the server decides, from what a viewer knows of the volume; the padding taken as
+        // zero, which only ever keeps more.
+        cull.emplace(*needs.cull, ingest_->volume().info(), meta_.valueMin, meta_.valueMax,
+                     PadMode::Zero, meta_.maxError);
+    }
     const wire::FoveaAccepted accepted = expect<wire::FoveaAccepted>(set, "set fovea");
     fovea_ = set;
+    cull_ = std::move(cull);
     epoch_ = accepted.epoch;
     return accepted;
 }
@@ -196,6 +220,7 @@ void Client::resetSequences(uint64_t next) {
     base_ = known_ = prefix_ = next;
     seen_.assign(n, 0);
     ingest_->forgetSequences(); // a new sequence space
+    progress_.reset();
     asked_.assign(n, Clock::time_point{});
 }
 
@@ -222,6 +247,13 @@ void Client::keepFovea() {
         for (const NodeKey& key : keep_) {
             const uint64_t q = ingest_->sequenceOf(key);
             if (holds(key) || q >= seen_.size()) continue;
+            // Transparent under the function sent now: the server would not send it either.
+            if (const auto range = ingest_->rangeOf(key); cull_ && range) {
+                IndexEntry entry;
+                entry.valueMin = range->first;
+                entry.valueMax = range->second;
+                if (cull_->transparent(layout(), key, entry)) continue;
+            }
             ++stats_.refetched;
             ranges.push_back({q, q});
             if (ranges.size() == wire::kMaxRanges) {
@@ -330,12 +362,14 @@ int Client::accept(const wire::NodeEnvelope& e, std::span<const uint8_t> payload
         ++stats_.duplicates;
         lastData_ = Clock::now();
         markSeen(e.sequence);
+        noteProgress(e);
         return 0;
     case NodeIngest::Result::Added:
         break;
     }
     lastData_ = Clock::now();
     markSeen(e.sequence);
+    noteProgress(e);
     ++stats_.nodes;
     stats_.bytes += payload.size();
     return 1;
@@ -358,6 +392,22 @@ void Client::markSeen(uint64_t sequence) {
     seen_[sequence] = 1;
     known_ = std::max(known_, sequence + 1);
     while (prefix_ < known_ && seen_[prefix_]) ++prefix_;
+}
+
+void Client::noteProgress(const wire::NodeEnvelope& e) {
+    if (e.epochNodes == 0 || (progress_ && progress_->epoch > e.epoch)) return;
+    if (!progress_ || progress_->epoch != e.epoch) {
+        progress_ = EpochProgress{};
+        progress_->epoch = e.epoch;
+        progress_->firstSequence = e.epochFirstSequence;
+        progress_->nodes = e.epochNodes;
+        progress_->pixelMm = e.pixelMm;
+        progress_->through = e.epochFirstSequence;
+    }
+    progress_->iterationLast[e.iteration] = e.iterationLastSequence;
+    EpochProgress& p = *progress_;
+    const uint64_t end = std::min<uint64_t>(p.firstSequence + p.nodes, seen_.size());
+    while (p.through < end && seen_[p.through]) ++p.through;
 }
 
 void Client::maintain() {
@@ -419,7 +469,11 @@ void Client::reconnect() {
             // The restarted server's stream starts a new sequence space; the cache stays, so
             // nodes already held are recognised and not decoded again.
             join(stream_, meta_.name, true);
-            if (fovea_) setFovea(fovea_->request(), fovea_->scheme);
+            if (fovea_) {
+                // The same request again, transfer function and pixel size included.
+                const wire::SetFovea set = *fovea_;
+                epoch_ = expect<wire::FoveaAccepted>(set, "set fovea").epoch;
+            }
         }
         lost_ = false;
         lastData_ = probeSent_ = Clock::now();

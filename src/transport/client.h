@@ -2,11 +2,13 @@
 
 #include "node_ingest.h"
 #include "schedule.h"
+#include "view_culling.h"
 #include "wire.h"
 
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <span>
@@ -59,6 +61,22 @@ struct ClientStats {
     uint64_t refetched = 0;      // evicted nodes asked for again by a later fovea
 };
 
+// How far the newest epoch seen has arrived, from what its envelopes say it holds
+// (NodeEnvelope.epoch_first_sequence, epoch_nodes, iteration_last_sequence). When an iteration
+// is done, the nodes of it a viewer never got were left out by the server (culled: transparent
+// under the transfer function it was sent), not late.
+struct EpochProgress {
+    uint32_t epoch = 0;
+    uint64_t firstSequence = 0, nodes = 0;
+    double pixelMm = 0;                    // the epoch's deferral (SetFovea.pixel_mm)
+    uint64_t through = 0;                  // every sequence first .. through - 1 has arrived
+    std::map<int, uint64_t> iterationLast; // per iteration seen, its last sequence
+    bool complete() const { return through >= firstSequence + nodes; }
+    // The largest n such that iterations 1 .. n have all arrived (iterations are sent in order;
+    // one with no envelope lies before a later one that is done). Every one when complete.
+    int iterationsDone() const;
+};
+
 // A viewer's end of the stream (DEALER to the server's ROUTER, SUB to its PUB): joins a stream,
 // sets the fovea, and turns the nodes that arrive into tiles of a NodeCache placed into a
 // LayeredVolume, which the caller renders (ProgressiveRenderer::update) after each poll(). Every
@@ -78,7 +96,10 @@ public:
     // on a timeout or an Error reply.
     wire::Joined join(const std::string& stream, const std::string& volume, bool create = true);
     // Throws Error on a timeout or an Error reply (a fovea outside the volume: BadFovea).
-    wire::FoveaAccepted setFovea(const FoveaRequest& request, Scheme scheme);
+    // `needs` sends the transfer function (the server leaves out nodes it shows as wholly
+    // transparent) and the pixel size (nodes finer than a pixel go last).
+    wire::FoveaAccepted setFovea(const FoveaRequest& request, Scheme scheme,
+                                 const ViewNeeds& needs = {});
     // Asks for everything the stream has published again (join() does this for late joiners).
     wire::SnapshotDone snapshot();
     void leave();
@@ -104,6 +125,8 @@ public:
     bool holds(const NodeKey& key) const;
     bool holdsAll(std::span<const NodeKey> keys) const;
     uint32_t epoch() const { return epoch_; }
+    // The newest epoch whose envelopes say what it holds; none before one arrives.
+    const std::optional<EpochProgress>& epochProgress() const { return progress_; }
     const ClientStats& stats() const { return stats_; }
 
 private:
@@ -118,6 +141,7 @@ private:
     // Counts a refused message; the first one is logged, with why.
     void refuse(const char* socket, const std::string& why);
     void markSeen(uint64_t sequence);
+    void noteProgress(const wire::NodeEnvelope& envelope);
     void maintain();
     void askMissing();
     void resetSequences(uint64_t next);
@@ -141,7 +165,8 @@ private:
     wire::VolumeMeta meta_;
     std::string stream_, topic_;
     std::string ownTopic_; // Snapshot.topic: what only this viewer asked for comes here
-    std::optional<wire::SetFovea> fovea_; // the last one set, to set again after a restart
+    std::optional<wire::SetFovea> fovea_;  // the last one set, to set again after a restart
+    std::optional<TransparencyTest> cull_; // of the transfer function sent with it
     uint32_t epoch_ = 0;
     std::unique_ptr<NodeIngest> ingest_; // made at the first join
 
@@ -154,6 +179,7 @@ private:
 
     std::optional<FoveaRequest> keptFor_;
     std::vector<NodeKey> keep_; // foveatedNodeSet of keptFor_, sorted
+    std::optional<EpochProgress> progress_;
 
     ClientStats stats_;
 };

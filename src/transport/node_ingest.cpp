@@ -26,6 +26,14 @@ NodeIngest::NodeIngest(const wire::VolumeMeta& meta) : meta_(meta) {
 
 void NodeIngest::forgetSequences() {
     sequences_.assign(held_.size(), UINT64_MAX);
+    ranges_.assign(held_.size(), {0, 0});
+}
+
+std::optional<std::pair<int32_t, int32_t>> NodeIngest::rangeOf(const NodeKey& key) const {
+    if (!layout().contains(key)) return std::nullopt;
+    const size_t i = static_cast<size_t>(layout().indexOf(key));
+    if (sequences_[i] == UINT64_MAX) return std::nullopt;
+    return ranges_[i];
 }
 
 uint64_t NodeIngest::sequenceOf(const NodeKey& key) const {
@@ -61,6 +69,7 @@ NodeIngest::Result NodeIngest::accept(const wire::NodeEnvelope& e,
         return Result::Refused;
     const size_t index = static_cast<size_t>(layout.indexOf(e.key));
     sequences_[index] = e.sequence;
+    ranges_[index] = {e.valueMin, e.valueMax};
     if (held_[index]) {
         noteFovea(e);
         return Result::Duplicate;

@@ -53,6 +53,9 @@ public:
     // The sequence a node last came under (UINT64_MAX: none known), for asking it again after
     // an eviction; forgotten when the sequence space changes (a new join, a restarted server).
     uint64_t sequenceOf(const NodeKey& key) const;
+    // The value range the node's last envelope gave (for deciding, after a transfer function
+    // changed, whether an evicted node is still worth asking for); none if never seen.
+    std::optional<std::pair<int32_t, int32_t>> rangeOf(const NodeKey& key) const;
     void forgetSequences();
 
 private:
@@ -61,8 +64,9 @@ private:
     wire::VolumeMeta meta_;
     std::unique_ptr<NodeCache> cache_;
     LayeredVolume volume_;
-    std::vector<uint8_t> held_;       // by node index
-    std::vector<uint64_t> sequences_; // by node index
+    std::vector<uint8_t> held_;                       // by node index
+    std::vector<uint64_t> sequences_;                 // by node index
+    std::vector<std::pair<int32_t, int32_t>> ranges_; // by node index, valid where sequences_ is
     std::vector<int64_t> coefficients_;
     std::vector<int32_t> narrow_;
     std::optional<StreamFovea> fovea_;

@@ -2,6 +2,7 @@
 
 #include "error.h"
 #include "schedule.h"
+#include "view_culling.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -58,6 +59,26 @@ wire::VolumeMeta metaOf(const Store& store, std::string name) {
     return v;
 }
 
+// What a SetFovea asks to leave out or put off. A transfer function the classify table refuses
+// (the wire allows repeated values, a TransferFunction does not) culls nothing.
+ViewNeeds needsOf(const wire::SetFovea& set, const Store& store) {
+    ViewNeeds needs;
+    needs.pixelMm = set.pixelMm;
+    if (set.transferFunction.empty()) return needs;
+    TransferFunction tf;
+    tf.name = "SetFovea.transfer_function";
+    tf.units = set.tfUnits == wire::TfUnits::Physical ? TransferFunction::Units::Physical
+                                                      : TransferFunction::Units::Normalized;
+    for (const wire::TfPoint& p : set.transferFunction)
+        tf.points.push_back({p.value, p.r, p.g, p.b, p.a});
+    try {
+        (void)TransparencyTest(tf, store.header());
+        needs.cull = std::move(tf);
+    } catch (const Error&) {
+    }
+    return needs;
+}
+
 std::string boundEndpoint(zmq::socket_t& socket, const std::string& endpoint, const char* what) {
     try {
         socket.bind(endpoint);
@@ -83,9 +104,15 @@ struct Server::Stream {
     size_t volume = 0;
     uint32_t epoch = 0;
     std::vector<wire::SetFovea> foveas; // by epoch - 1: what each epoch's nodes were sent for
-    std::vector<Sent> sent;             // by sequence: what went out, to send it again alike
-    std::vector<uint8_t> published;     // by node index
-    std::deque<Fresh> fresh;            // the current schedule's nodes not yet published
+    // By epoch - 1: its sequences first .. first + nodes - 1, and where each iteration ends.
+    struct Plan {
+        uint64_t first = 0, nodes = 0;
+        std::vector<uint64_t> iterationLast; // by iteration - 1
+    };
+    std::vector<Plan> plans;
+    std::vector<Sent> sent;         // by sequence: what went out, to send it again alike
+    std::vector<uint8_t> published; // by node index
+    std::deque<Fresh> fresh;        // the current schedule's nodes not yet published
     // Sequences to publish again, each on the topic it was asked for on: the stream's, or the
     // asking viewer's own (so the stream's other viewers are not sent it again). Repeated
     // requests queue a (sequence, topic) once.
@@ -155,6 +182,8 @@ ServerStats Server::stats() const {
     s.nodesResent = stats_.nodesResent;
     s.bytesPublished = stats_.bytesPublished;
     s.streams = stats_.streams;
+    s.nodesCulled = stats_.nodesCulled;
+    s.nodesDeferred = stats_.nodesDeferred;
     return s;
 }
 
@@ -306,14 +335,29 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.push_back(*set);
         s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
         s->fresh.clear();
-        // The transfer function is not used to cull yet: the whole schedule goes out.
-        const Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
-        for (size_t i = 0; i < schedule.iterations.size(); ++i)
+        Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
+        const ScheduleShape shape =
+            shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
+        stats_.nodesCulled += static_cast<uint64_t>(shape.culled);
+        stats_.nodesDeferred += static_cast<uint64_t>(shape.deferred);
+        Stream::Plan& plan = s->plans.emplace_back();
+        plan.first = s->sent.size();
+        for (size_t i = 0; i < schedule.iterations.size(); ++i) {
             for (const NodeKey& key : schedule.iterations[i]) {
                 const int64_t node = layout.indexOf(key);
                 if (!s->published[static_cast<size_t>(node)])
                     s->fresh.push_back({node, static_cast<uint16_t>(i + 1)});
             }
+            // An iteration that adds nothing ends where the one before did.
+            plan.iterationLast.push_back(plan.first + std::max<uint64_t>(s->fresh.size(), 1) - 1);
+        }
+        // An epoch that adds nothing still announces itself (and that it is complete) with one
+        // node it needs sent again: the schedule's first, an average block.
+        if (s->fresh.empty() && !schedule.iterations.empty() && !schedule.iterations[0].empty()) {
+            s->fresh.push_back({layout.indexOf(schedule.iterations[0][0]), 1});
+            for (uint64_t& last : plan.iterationLast) last = plan.first;
+        }
+        plan.nodes = s->fresh.size();
         return reply(peer, id,
                      wire::FoveaAccepted{s->name, s->epoch, s->sent.size(), s->fresh.size()});
     }
@@ -415,6 +459,11 @@ void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic
     e.foveaCentre = fovea.centre;
     e.foveaSize = fovea.size;
     e.scheme = fovea.scheme;
+    e.pixelMm = fovea.pixelMm;
+    const Stream::Plan& plan = stream.plans[sent.epoch - 1];
+    e.epochFirstSequence = plan.first;
+    e.epochNodes = plan.nodes;
+    e.iterationLastSequence = plan.iterationLast[sent.iteration - 1];
     const std::span<const uint8_t> envelope = envelopes_.write(e);
     const std::span<const uint8_t> code = store.code(sent.node);
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);

@@ -42,6 +42,8 @@ struct ServerStats {
     uint64_t nodesResent = 0;     // republished by Resend or Snapshot
     uint64_t bytesPublished = 0;  // payload bytes of both
     uint64_t streams = 0;
+    uint64_t nodesCulled = 0;   // left out of schedules as transparent (SetFovea's function)
+    uint64_t nodesDeferred = 0; // put last as finer than a pixel (SetFovea.pixel_mm)
 };
 
 // The streaming server (DESIGN.md, Streaming): stores memory-mapped, a ROUTER for control and a
@@ -101,7 +103,7 @@ private:
     std::thread thread_;
     struct AtomicStats {
         std::atomic<uint64_t> controlMessages{0}, badMessages{0}, errorsSent{0}, nodesPublished{0},
-            nodesResent{0}, bytesPublished{0}, streams{0};
+            nodesResent{0}, bytesPublished{0}, streams{0}, nodesCulled{0}, nodesDeferred{0};
     } stats_;
 };
 

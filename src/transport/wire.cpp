@@ -268,6 +268,8 @@ bool check(const Refuse& refuse, const SetFovea& m) {
     }
     if (!known(m.tfUnits))
         return refuse("SetFovea.tf_units: {} unknown", static_cast<int>(m.tfUnits));
+    if (!(m.pixelMm >= 0 && m.pixelMm <= kMaxPixelMm)) // false for NaN
+        return refuse("SetFovea.pixel_mm: {}: must be 0 (not given) to {}", m.pixelMm, kMaxPixelMm);
     return true;
 }
 
@@ -341,6 +343,19 @@ bool check(const Refuse& refuse, const NodeEnvelope& e) {
                       e.coefficientCount, e.key.level, e.key.level == kAverageLevel ? "" : "7*");
     if (e.valueMin > e.valueMax)
         return refuse("value_min {} above value_max {}", e.valueMin, e.valueMax);
+    if (e.epochNodes != 0) {
+        // The node lies in its epoch, and its iteration ends inside the epoch after it.
+        const uint64_t first = e.epochFirstSequence;
+        if (e.epochNodes > UINT64_MAX - first || e.sequence < first ||
+            e.sequence - first >= e.epochNodes)
+            return refuse("sequence {} outside its epoch's {} nodes from {}", e.sequence,
+                          e.epochNodes, first);
+        if (e.iterationLastSequence < e.sequence || e.iterationLastSequence - first >= e.epochNodes)
+            return refuse("iteration_last_sequence {}: not from sequence {} to the epoch's end",
+                          e.iterationLastSequence, e.sequence);
+    }
+    if (!(e.pixelMm >= 0 && e.pixelMm <= kMaxPixelMm))
+        return refuse("pixel_mm {}: must be 0 to {}", e.pixelMm, kMaxPixelMm);
     if (e.foveaSize == 0) return true; // no fovea given: the rest is not read
     for (int a = 0; a < 3; ++a)
         if (e.foveaCentre[a] < 0 || e.foveaCentre[a] >= kMaxAxis)
@@ -445,6 +460,7 @@ bool read(const Refuse& refuse, const fb::SetFovea& in, SetFovea& out) {
             out.transferFunction.push_back(TfPoint{p->value(), p->r(), p->g(), p->b(), p->a()});
     }
     out.tfUnits = static_cast<TfUnits>(in.tf_units());
+    out.pixelMm = in.pixel_mm();
     return true;
 }
 
@@ -549,6 +565,10 @@ void read(const fb::NodeEnvelope& in, NodeEnvelope& out) {
     out.foveaCentre = {in.fovea_x(), in.fovea_y(), in.fovea_z()};
     out.foveaSize = in.fovea_size();
     out.scheme = static_cast<Scheme>(in.scheme());
+    out.epochFirstSequence = in.epoch_first_sequence();
+    out.epochNodes = in.epoch_nodes();
+    out.iterationLastSequence = in.iteration_last_sequence();
+    out.pixelMm = in.pixel_mm();
 }
 
 // ---- structs -> FlatBuffers ----
@@ -651,6 +671,7 @@ Offset<void> write(Builder& b, const SetFovea& m) {
     t.add_transfer_function(points);
     t.add_scheme(static_cast<fb::Scheme>(m.scheme));
     t.add_tf_units(static_cast<fb::TfUnits>(m.tfUnits));
+    t.add_pixel_mm(m.pixelMm);
     return t.Finish().Union();
 }
 
@@ -722,6 +743,10 @@ void write(Builder& b, const NodeEnvelope& e) {
     t.add_fovea_y(e.foveaCentre[1]);
     t.add_fovea_z(e.foveaCentre[2]);
     t.add_fovea_size(e.foveaSize);
+    t.add_epoch_first_sequence(e.epochFirstSequence);
+    t.add_epoch_nodes(e.epochNodes);
+    t.add_iteration_last_sequence(e.iterationLastSequence);
+    t.add_pixel_mm(e.pixelMm);
     t.add_stream(stream);
     t.add_epoch(e.epoch);
     t.add_x(e.key.x);

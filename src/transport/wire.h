@@ -33,6 +33,8 @@ inline constexpr size_t kMaxStringBytes = 256;
 inline constexpr size_t kMaxVolumes = 64;
 inline constexpr size_t kMaxRanges = 1024;
 inline constexpr size_t kMaxTfPoints = 1024;
+// SetFovea.pixel_mm: a pixel wider than a kilometre is not a view.
+inline constexpr double kMaxPixelMm = 1e6;
 // A node of k = 64 with 64-bit coefficients is 14 MiB raw; a code may be somewhat larger.
 inline constexpr uint32_t kMaxPayloadBytes = uint32_t{1} << 26;
 
@@ -104,6 +106,7 @@ struct SetFovea {
     Scheme scheme = Scheme::RegionBased;
     std::vector<TfPoint> transferFunction; // empty: none (no culling)
     TfUnits tfUnits = TfUnits::Normalized;
+    double pixelMm = 0; // one image pixel's side in mm (sub-pixel deferral); 0: not given
     FoveaRequest request() const { return FoveaRequest{centre, size}; }
     bool operator==(const SetFovea&) const = default;
 };
@@ -197,6 +200,12 @@ struct NodeEnvelope {
     Dims foveaCentre{0, 0, 0};
     int64_t foveaSize = 0;
     Scheme scheme = Scheme::RegionBased;
+    // What the epoch holds: sequences epochFirstSequence .. + epochNodes - 1, iterations in order,
+    // this node's iteration ending at iterationLastSequence. epochNodes 0: not given.
+    uint64_t epochFirstSequence = 0;
+    uint64_t epochNodes = 0;
+    uint64_t iterationLastSequence = 0;
+    double pixelMm = 0; // the epoch's SetFovea.pixelMm
     bool operator==(const NodeEnvelope&) const = default;
 };
 
