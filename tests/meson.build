@@ -24,6 +24,7 @@ test_suites = {
   'render' : 'test_render.cpp',
   'shading' : 'test_shading.cpp',
   'node_cache' : 'test_node_cache.cpp',
+  'view_culling' : 'test_view_culling.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites
