@@ -69,6 +69,10 @@ std::vector<ControlMessage> sampleControls() {
                 4));
     out.push_back(
         message(SetFovea{"s", {0, 0, 0}, 1, Scheme::RegionBased, {}, TfUnits::Normalized}));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, 0.4238}, 4));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, kMaxPixelMm}));
     out.push_back(message(FoveaAccepted{"lecture-1", 5, 99, 4096}, 4));
     out.push_back(message(Resend{"lecture-1", {{3, 3}, {10, 20}, {0, UINT64_MAX}}, ""}, 5));
     out.push_back(message(Resend{"lecture-1", {{4, 9}}, " viewer-0123abcd"}, 5));
@@ -98,6 +102,10 @@ NodeEnvelope sampleEnvelope(int level = 3) {
     e.foveaCentre = {100, 105, 75};
     e.foveaSize = 50;
     e.scheme = Scheme::CoarseToFine;
+    e.epochFirstSequence = 5'000'000'000ull;
+    e.epochNodes = 618;
+    e.iterationLastSequence = 5'000'000'300ull;
+    e.pixelMm = 0.85;
     return e;
 }
 
@@ -118,6 +126,10 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     extremes.foveaCentre = {kMaxAxis - 1, kMaxAxis - 1, kMaxAxis - 1};
     extremes.foveaSize = kMaxAxis;
     extremes.stream = std::string(kMaxStringBytes, 'z');
+    extremes.epochFirstSequence = UINT64_MAX; // the last sequence there is, alone in its epoch
+    extremes.epochNodes = 1;
+    extremes.iterationLastSequence = UINT64_MAX;
+    extremes.pixelMm = kMaxPixelMm;
     out.push_back(extremes);
     NodeEnvelope zeros;
     zeros.stream = "s";
@@ -192,8 +204,9 @@ TEST(Wire, everyEnvelopeRoundTripsFieldForField) {
 }
 
 // Per message beside payloads of 0.1 to 10 KB; an envelope without a fovea is smaller still.
+// (The epoch's extent and pixel size add 32 bytes to what was 176.)
 TEST(Wire, aTypicalEnvelopeIsSmall) {
-    EXPECT_LE(encode(sampleEnvelope()).size(), 192u);
+    EXPECT_LE(encode(sampleEnvelope()).size(), 224u);
     NodeEnvelope noFovea = sampleEnvelope();
     noFovea.foveaCentre = {0, 0, 0};
     noFovea.foveaSize = 0;
@@ -336,6 +349,28 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) { e.scheme = static_cast<Scheme>(7); }).find("scheme 7"),
               std::string::npos);
+    // What an epoch holds must hold the node: its sequence inside, its iteration ending inside.
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.epochFirstSequence = e.sequence + 1; })
+                  .find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.epochNodes = 1; }).find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.epochFirstSequence = UINT64_MAX - 1;
+                  e.epochNodes = 5;
+              }).find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.iterationLastSequence = e.sequence - 1; })
+                  .find("iteration_last_sequence"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.iterationLastSequence = e.epochFirstSequence + e.epochNodes;
+              }).find("iteration_last_sequence"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.pixelMm = -0.5; }).find("pixel_mm"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.pixelMm = std::nan(""); }).find("pixel_mm"),
+              std::string::npos);
 }
 
 TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
@@ -393,6 +428,10 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(fovea([](SetFovea& f) { f.size = 0; }), "SetFovea.size: 0");
     has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(7); }), "SetFovea.scheme: 7");
     has(fovea([](SetFovea& f) { f.tfUnits = static_cast<TfUnits>(0); }), "SetFovea.tf_units");
+    has(fovea([](SetFovea& f) { f.pixelMm = -1; }), "SetFovea.pixel_mm: -1");
+    has(fovea([](SetFovea& f) { f.pixelMm = std::nan(""); }), "SetFovea.pixel_mm");
+    has(fovea([](SetFovea& f) { f.pixelMm = HUGE_VAL; }), "SetFovea.pixel_mm");
+    has(fovea([](SetFovea& f) { f.pixelMm = 2 * kMaxPixelMm; }), "SetFovea.pixel_mm");
     has(fovea([](SetFovea& f) {
             f.transferFunction = {{0, 0, 0, 0, std::nanf("")}};
         }),

@@ -346,7 +346,7 @@ bool check(const Refuse& refuse, const NodeEnvelope& e) {
     if (e.epochNodes != 0) {
         // The node lies in its epoch, and its iteration ends inside the epoch after it.
         const uint64_t first = e.epochFirstSequence;
-        if (e.epochNodes > UINT64_MAX - first || e.sequence < first ||
+        if (e.epochNodes - 1 > UINT64_MAX - first || e.sequence < first ||
             e.sequence - first >= e.epochNodes)
             return refuse("sequence {} outside its epoch's {} nodes from {}", e.sequence,
                           e.epochNodes, first);
