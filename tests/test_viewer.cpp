@@ -5,6 +5,7 @@
 #include "foveated_render.h"
 #include "metrics.h"
 #include "prep.h"
+#include "readers.h"
 #include "render_test_util.h"
 #include "sdl_window.h"
 #include "server.h"
@@ -239,4 +240,95 @@ TEST(ViewSession, theMouseMovesTheFoveaInThePlaneFacingTheViewer) {
         EXPECT_GE(clamped[a], 0);
         EXPECT_LT(clamped[a], dims[a]);
     }
+}
+
+namespace {
+
+// ch2.nii.gz padded to 256^3, served on loopback; none when mricron-data is absent.
+struct Ch2Fixture {
+    TempDir dir;
+    std::string store = dir.file("ch2.fvs");
+    std::unique_ptr<transport::Server> server;
+    Ch2Fixture() {
+        const auto mri = fovea::testing::mriPath("ch2.nii.gz");
+        if (!mri) return;
+        prepareStore(*openVolume(*mri), store, PrepOptions{});
+        transport::ServerOptions o;
+        o.stores = {store};
+        o.control = o.data = "tcp://127.0.0.1:*";
+        o.log = [](std::string_view) {};
+        server = std::make_unique<transport::Server>(std::move(o));
+        server->start();
+    }
+    ViewSessionOptions session(const std::string& stream, const std::string& tf) const {
+        ViewSessionOptions o;
+        o.client.control = server->controlEndpoint();
+        o.client.data = server->dataEndpoint();
+        o.client.requestTimeout = 4000ms;
+        o.client.probeInterval = 40ms;
+        o.stream = stream;
+        o.view = fovea::testing::makeView(30, -20, 96, 96);
+        o.tf = transferFunctionPreset(tf);
+        o.render = fovea::testing::exact();
+        o.fovea = FoveaRequest{{100, 105, 75}, 50}; // the thesis's
+        return o;
+    }
+};
+
+Ch2Fixture& ch2() {
+    static Ch2Fixture f;
+    return f;
+}
+
+} // namespace
+
+TEST(Culling, aCulledStreamSendsFewerBytesReachesItsMilestonesAndEndsWithin50dB) {
+    Ch2Fixture& f = ch2();
+    if (!f.server) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    // ct-bone read as Hounsfield units on the MRI: only ch2's brightest fat shows, so most of the
+    // fovea's nodes are transparent; mri-brain leaves out a little air.
+    for (const std::string tf : {"ct-bone", "mri-brain"}) {
+        ViewSessionOptions all = f.session("all-" + tf, tf), culled = f.session("cull-" + tf, tf);
+        culled.cull = true;
+        ViewSession a(all), b(culled);
+        a.start();
+        b.start();
+        ASSERT_TRUE(runUntil(
+            {&a, &b}, [&] { return a.complete() && b.complete(); }, 30000ms))
+            << tf;
+        EXPECT_LT(b.client().stats().bytes, a.client().stats().bytes) << tf;
+        ASSERT_TRUE(b.client().epochProgress().has_value());
+        EXPECT_TRUE(b.client().epochProgress()->complete());
+        const nlohmann::json summary = b.summary();
+        EXPECT_FALSE(summary["time_to_full_res_fovea_ms"].is_null()) << tf;
+        const ViewStatus s = b.status();
+        EXPECT_EQ(s.foveaFullResolution, 1.0) << tf;
+        if (tf == "ct-bone") {
+            EXPECT_GT(s.foveaCulled, 0.0);
+        }
+        EXPECT_GE(psnr(a.image(), b.image()), 50.0) << tf;
+    }
+}
+
+TEST(Culling, subPixelNodesComeLastAndTheFinalImageIsTheSame) {
+    Ch2Fixture& f = ch2();
+    if (!f.server) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    ViewSessionOptions plain = f.session("plain", "mri-grey"),
+                       deferred = f.session("defer", "mri-grey");
+    plain.view.width = plain.view.height = deferred.view.width = deferred.view.height = 64;
+    deferred.deferSubPixel = true; // 64 pixels over 217 mm: 3.4 mm, finer than layers 3 and 4
+    std::vector<int> levels;
+    deferred.client.onMessage = [&](const wire::NodeEnvelope& e, std::span<const uint8_t>,
+                                    std::span<const uint8_t>) { levels.push_back(e.key.level); };
+    ViewSession a(plain), b(deferred);
+    a.start();
+    b.start();
+    ASSERT_TRUE(runUntil(
+        {&a, &b}, [&] { return a.complete() && b.complete(); }, 30000ms));
+    // Levels 2 and 3 make 2 mm and 1 mm voxels: every one of them after every coarser node.
+    const auto firstFine = std::find_if(levels.begin(), levels.end(), [](int l) { return l >= 2; });
+    ASSERT_NE(firstFine, levels.end());
+    EXPECT_TRUE(std::all_of(firstFine, levels.end(), [](int l) { return l >= 2; }));
+    EXPECT_EQ(a.client().stats().bytes, b.client().stats().bytes);
+    EXPECT_EQ(maxChannelDifference(a.image(), b.image()), 0.0);
 }

@@ -350,8 +350,9 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
     EXPECT_NE(refused([](NodeEnvelope& e) { e.scheme = static_cast<Scheme>(7); }).find("scheme 7"),
               std::string::npos);
     // What an epoch holds must hold the node: its sequence inside, its iteration ending inside.
-    EXPECT_NE(refused([](NodeEnvelope& e) { e.epochFirstSequence = e.sequence + 1; })
-                  .find("outside its epoch"),
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.epochFirstSequence = e.sequence + 1;
+              }).find("outside its epoch"),
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) { e.epochNodes = 1; }).find("outside its epoch"),
               std::string::npos);
@@ -360,8 +361,9 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
                   e.epochNodes = 5;
               }).find("outside its epoch"),
               std::string::npos);
-    EXPECT_NE(refused([](NodeEnvelope& e) { e.iterationLastSequence = e.sequence - 1; })
-                  .find("iteration_last_sequence"),
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.iterationLastSequence = e.sequence - 1;
+              }).find("iteration_last_sequence"),
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) {
                   e.iterationLastSequence = e.epochFirstSequence + e.epochNodes;
