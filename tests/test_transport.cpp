@@ -735,3 +735,34 @@ TEST_P(Transport, aCacheBudgetEvictsFarNodesAndAFoveaComingBackFetchesThemAgain)
         maxChannelDifference(viewer.image(), offlineImage(store, {Scheme::RegionBased, {held}}, a)),
         0.0);
 }
+
+TEST(Culling, anEpochThatAddsNothingStillAnnouncesItselfComplete) {
+    TempDir dir;
+    Server server(serverOptions(endpointsFor("tcp", dir)));
+    server.start();
+    const Store store = Store::open(smallStore().path);
+    const FoveaRequest fovea{{20, 14, 11}, 8};
+    const std::vector<NodeKey> keys =
+        keysOf(makeSchedule(store.layout(), fovea, Scheme::RegionBased));
+    Viewer viewer(clientOptions(server));
+    viewer.start("again");
+    viewer.setFovea(fovea);
+    ASSERT_TRUE(converge({&viewer}, keys));
+    const auto deadline = Clock::now() + 8000ms;
+    while (!(viewer.client.epochProgress() && viewer.client.epochProgress()->complete()) &&
+           Clock::now() < deadline)
+        viewer.client.poll(20ms);
+    ASSERT_TRUE(viewer.client.epochProgress()->complete());
+    EXPECT_EQ(viewer.client.epochProgress()->nodes, keys.size());
+    // The same fovea again: nothing new to send, yet one node (sent again) says the epoch is done.
+    const wire::FoveaAccepted again = viewer.client.setFovea(fovea, Scheme::RegionBased);
+    EXPECT_EQ(again.nodesScheduled, 1u);
+    while (!(viewer.client.epochProgress()->epoch == again.epoch &&
+             viewer.client.epochProgress()->complete()) &&
+           Clock::now() < deadline)
+        viewer.client.poll(20ms);
+    EXPECT_EQ(viewer.client.epochProgress()->epoch, again.epoch);
+    EXPECT_TRUE(viewer.client.epochProgress()->complete());
+    EXPECT_EQ(viewer.client.stats().nodes, keys.size()); // nothing decoded twice
+    EXPECT_EQ(server.stats().nodesPublished, keys.size() + 1);
+}
