@@ -766,3 +766,30 @@ TEST(Culling, anEpochThatAddsNothingStillAnnouncesItselfComplete) {
     EXPECT_EQ(viewer.client.stats().nodes, keys.size()); // nothing decoded twice
     EXPECT_EQ(server.stats().nodesPublished, keys.size() + 1);
 }
+
+TEST(Culling, withoutSpareSequencesAnEmptyEpochIsCompleteForItsRequesterAtOnce) {
+    // 32³ fills its root grid: no node lies wholly in padding, so no sequence is spare for an
+    // announcement (a stream never publishes more sequences than the volume has nodes).
+    TempDir dir;
+    ServerOptions o = serverOptions(endpointsFor("tcp", dir));
+    o.stores = {prepared({32, 32, 32}, 3).path};
+    Server server(o);
+    server.start();
+    const Store store = Store::open(o.stores[0]);
+    const FoveaRequest fovea{{16, 16, 16}, 8};
+    const std::vector<NodeKey> keys =
+        keysOf(makeSchedule(store.layout(), fovea, Scheme::RegionBased));
+    Client client(clientOptions(server));
+    client.connect();
+    client.join("full", "v3", true);
+    client.setFovea(fovea, Scheme::RegionBased);
+    const auto deadline = Clock::now() + 8000ms;
+    while (!client.holdsAll(keys) && Clock::now() < deadline) client.poll(20ms);
+    ASSERT_TRUE(client.holdsAll(keys));
+    const wire::FoveaAccepted again = client.setFovea(fovea, Scheme::RegionBased);
+    EXPECT_EQ(again.nodesScheduled, 0u);
+    ASSERT_TRUE(client.epochProgress().has_value());
+    EXPECT_EQ(client.epochProgress()->epoch, again.epoch);
+    EXPECT_TRUE(client.epochProgress()->complete());
+    EXPECT_EQ(server.stats().nodesPublished, keys.size());
+}

@@ -187,6 +187,13 @@ wire::FoveaAccepted Client::setFovea(const FoveaRequest& request, Scheme scheme,
     const wire::FoveaAccepted accepted = expect<wire::FoveaAccepted>(set, "set fovea");
     fovea_ = set;
     cull_ = std::move(cull);
+    if (accepted.nodesScheduled == 0) {
+        // An epoch with nothing to send (and no envelope to say so): complete at once.
+        progress_ = EpochProgress{};
+        progress_->epoch = accepted.epoch;
+        progress_->firstSequence = progress_->through = accepted.firstSequence;
+        progress_->pixelMm = set.pixelMm;
+    }
     epoch_ = accepted.epoch;
     return accepted;
 }

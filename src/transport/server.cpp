@@ -113,6 +113,7 @@ struct Server::Stream {
     std::vector<Sent> sent;         // by sequence: what went out, to send it again alike
     std::vector<uint8_t> published; // by node index
     std::deque<Fresh> fresh;        // the current schedule's nodes not yet published
+    uint64_t spare = 0;             // sequences left for announcing epochs that add nothing
     // Sequences to publish again, each on the topic it was asked for on: the stream's, or the
     // asking viewer's own (so the stream's other viewers are not sent it again). Repeated
     // requests queue a (sequence, topic) once.
@@ -143,6 +144,14 @@ Server::Server(ServerOptions options)
         for (int n = 2; names.count(name); ++n) name = fmt::format("{}-{}", volumeName(path), n);
         names.insert(name);
         volumes_.push_back(metaOf(stores_.back(), name));
+        // Nodes wholly in padding are never scheduled: their sequences are free for epochs that
+        // announce themselves with a node sent again, so a stream never publishes more
+        // sequences than the volume has nodes (which a viewer relies on to bound its books).
+        const Layout& layout = stores_.back().layout();
+        uint64_t spare = 0;
+        for (int64_t i = 0; i < layout.nodeCount(); ++i)
+            spare += layout.touchesVolume(layout.keyOf(i)) ? 0 : 1;
+        spareSequences_.push_back(spare);
     }
     wire::Welcome welcome{wire::kProtocolVersion, options_.name, volumes_};
     std::string why;
@@ -310,6 +319,7 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
             stream->name = join->stream;
             stream->volume = static_cast<size_t>(v - volumes_.begin());
             stream->published.assign(static_cast<size_t>(v->nodeCount), 0);
+            stream->spare = spareSequences_[stream->volume];
             it = streams_.emplace(join->stream, std::move(stream)).first;
             stats_.streams = streams_.size();
         } else if (!join->volume.empty() && volumes_[it->second->volume].name != join->volume) {
@@ -352,8 +362,11 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
             plan.iterationLast.push_back(plan.first + std::max<uint64_t>(s->fresh.size(), 1) - 1);
         }
         // An epoch that adds nothing still announces itself (and that it is complete) with one
-        // node it needs sent again: the schedule's first, an average block.
-        if (s->fresh.empty() && !schedule.iterations.empty() && !schedule.iterations[0].empty()) {
+        // node it needs sent again: the schedule's first, an average block. With no spare
+        // sequence left only its requester learns of it (FoveaAccepted: nothing scheduled).
+        if (s->fresh.empty() && s->spare > 0 && !schedule.iterations.empty() &&
+            !schedule.iterations[0].empty()) {
+            --s->spare;
             s->fresh.push_back({layout.indexOf(schedule.iterations[0][0]), 1});
             for (uint64_t& last : plan.iterationLast) last = plan.first;
         }

@@ -90,6 +90,7 @@ private:
     // mappings until the context has ended.
     std::vector<Store> stores_;
     std::vector<wire::VolumeMeta> volumes_;
+    std::vector<uint64_t> spareSequences_; // per volume: its nodes no schedule holds
     zmq::context_t context_;
     zmq::socket_t control_, data_;
     std::string controlEndpoint_, dataEndpoint_;
