@@ -67,10 +67,10 @@ if benchmark_dep.found()
   benchmark('transport', bench_transport, env : test_env, timeout : 900)
 endif
 
-# Culling by transfer function and sub-pixel deferral on ch2: bytes saved and the final image's
+# Culling by transfer function (over loopback) and sub-pixel deferral on ch2: bytes saved and the final image's
 # PSNR per preset (a table and bench_culling.csv; no timing, so no Google Benchmark).
 bench_culling = executable('bench_culling', 'bench_culling.cpp', 'test_util.cpp',
-  dependencies : [core_dep])
+  dependencies : [transport_dep])
 benchmark('culling', bench_culling, env : test_env, timeout : 1800)
 
 # Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this
