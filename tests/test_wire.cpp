@@ -69,10 +69,6 @@ std::vector<ControlMessage> sampleControls() {
                 4));
     out.push_back(
         message(SetFovea{"s", {0, 0, 0}, 1, Scheme::RegionBased, {}, TfUnits::Normalized}));
-    out.push_back(message(
-        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, 0.4238}, 4));
-    out.push_back(message(
-        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, kMaxPixelMm}));
     out.push_back(message(FoveaAccepted{"lecture-1", 5, 99, 4096}, 4));
     out.push_back(message(Resend{"lecture-1", {{3, 3}, {10, 20}, {0, UINT64_MAX}}, ""}, 5));
     out.push_back(message(Resend{"lecture-1", {{4, 9}}, " viewer-0123abcd"}, 5));
@@ -82,6 +78,10 @@ std::vector<ControlMessage> sampleControls() {
     out.push_back(message(SnapshotDone{"lecture-1", 1, 0}, 6));
     out.push_back(message(Leave{"lecture-1"}, UINT32_MAX));
     out.push_back(message(ErrorReply{ErrorCode::VersionMismatch, "protocol 2 wanted, 1 spoken"}));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, 0.4238}, 4));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, kMaxPixelMm}));
     return out;
 }
 
@@ -518,10 +518,18 @@ TEST(WireCorpus, seedsDecodeAsTheirNamesSay) {
     if (std::getenv("FOVEA_WRITE_WIRE_CORPUS")) {
         std::filesystem::create_directories(dir);
         std::map<std::string, std::vector<uint8_t>> seeds;
-        const char* names[] = {"hello",  "welcome",      "join_create",   "join",
-                               "joined", "set_fovea_tf", "set_fovea",     "fovea_accepted",
-                               "resend", "snapshot",     "snapshot_done", "snapshot_empty",
-                               "leave",  "error"};
+        // In sampleControls' order (the own-topic Resend and Snapshot had none before: the
+        // loop read past the end of this array).
+        const char* names[] = {"hello",           "welcome",
+                               "join_create",     "join",
+                               "joined",          "set_fovea_tf",
+                               "set_fovea",       "fovea_accepted",
+                               "resend",          "resend_own_topic",
+                               "snapshot",        "snapshot_own_topic",
+                               "snapshot_done",   "snapshot_empty",
+                               "leave",           "error",
+                               "set_fovea_pixel", "set_fovea_pixel_max"};
+        ASSERT_EQ(std::size(names), sampleControls().size());
         const auto controls = sampleControls();
         for (size_t i = 0; i < controls.size(); ++i)
             seeds[std::string("ok_") + names[i]] = encode(controls[i]);
