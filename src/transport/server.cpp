@@ -128,6 +128,30 @@ struct Server::Stream {
         if (!resendQueued.emplace(sequence, topic).second) return;
         resends.push_back({sequence, topic});
     }
+    // The new epoch's nodes not yet published, in schedule order, and its Plan.
+    void plan(const Schedule& schedule, const Layout& layout) {
+        Plan& p = plans.emplace_back();
+        p.first = sent.size();
+        for (size_t i = 0; i < schedule.iterations.size(); ++i) {
+            for (const NodeKey& key : schedule.iterations[i]) {
+                const int64_t node = layout.indexOf(key);
+                if (!published[static_cast<size_t>(node)])
+                    fresh.push_back({node, static_cast<uint16_t>(i + 1)});
+            }
+            // An iteration that adds nothing ends where the one before did.
+            p.iterationLast.push_back(p.first + std::max<uint64_t>(fresh.size(), 1) - 1);
+        }
+        // An epoch that adds nothing still announces itself (and that it is complete) with one
+        // node it needs sent again: the schedule's first, an average block. With no spare
+        // sequence left only its requester learns of it (FoveaAccepted: nothing scheduled).
+        if (fresh.empty() && spare > 0 && !schedule.iterations.empty() &&
+            !schedule.iterations[0].empty()) {
+            --spare;
+            fresh.push_back({layout.indexOf(schedule.iterations[0][0]), 1});
+            for (uint64_t& last : p.iterationLast) last = p.first;
+        }
+        p.nodes = fresh.size();
+    }
 };
 
 Server::Server(ServerOptions options)
@@ -343,34 +367,15 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         // The rest of the old schedule is dropped unsent: what the new one needs is in it again.
         ++s->epoch;
         s->foveas.push_back(*set);
-        s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
+        s->foveas.back().transferFunction.clear(); // centre, size, scheme, pixel_mm are sent on
         s->fresh.clear();
         Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
+        // What the viewer cannot see is left out, what is finer than its pixels goes last.
         const ScheduleShape shape =
             shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
         stats_.nodesCulled += static_cast<uint64_t>(shape.culled);
         stats_.nodesDeferred += static_cast<uint64_t>(shape.deferred);
-        Stream::Plan& plan = s->plans.emplace_back();
-        plan.first = s->sent.size();
-        for (size_t i = 0; i < schedule.iterations.size(); ++i) {
-            for (const NodeKey& key : schedule.iterations[i]) {
-                const int64_t node = layout.indexOf(key);
-                if (!s->published[static_cast<size_t>(node)])
-                    s->fresh.push_back({node, static_cast<uint16_t>(i + 1)});
-            }
-            // An iteration that adds nothing ends where the one before did.
-            plan.iterationLast.push_back(plan.first + std::max<uint64_t>(s->fresh.size(), 1) - 1);
-        }
-        // An epoch that adds nothing still announces itself (and that it is complete) with one
-        // node it needs sent again: the schedule's first, an average block. With no spare
-        // sequence left only its requester learns of it (FoveaAccepted: nothing scheduled).
-        if (s->fresh.empty() && s->spare > 0 && !schedule.iterations.empty() &&
-            !schedule.iterations[0].empty()) {
-            --s->spare;
-            s->fresh.push_back({layout.indexOf(schedule.iterations[0][0]), 1});
-            for (uint64_t& last : plan.iterationLast) last = plan.first;
-        }
-        plan.nodes = s->fresh.size();
+        s->plan(schedule, layout);
         return reply(peer, id,
                      wire::FoveaAccepted{s->name, s->epoch, s->sent.size(), s->fresh.size()});
     }
