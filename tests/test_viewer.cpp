@@ -332,3 +332,24 @@ TEST(Culling, subPixelNodesComeLastAndTheFinalImageIsTheSame) {
     EXPECT_EQ(a.client().stats().bytes, b.client().stats().bytes);
     EXPECT_EQ(maxChannelDifference(a.image(), b.image()), 0.0);
 }
+
+TEST(Culling, aNewTransferFunctionAsksAgainForWhatTheOldOneCulled) {
+    Ch2Fixture& f = ch2();
+    if (!f.server) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    ViewSessionOptions plain = f.session("tf-plain", "mri-grey");
+    ViewSessionOptions culled = f.session("tf-switch", "ct-bone"); // culls most of the fovea
+    culled.cull = true;
+    culled.foveaInterval = 0ms;
+    ViewSession a(plain), b(culled);
+    a.start();
+    b.start();
+    ASSERT_TRUE(runUntil(
+        {&a, &b}, [&] { return a.complete() && b.complete(); }, 30000ms));
+    const uint64_t before = b.client().stats().bytes;
+    b.setTransferFunction(transferFunctionPreset("mri-grey"));
+    ASSERT_TRUE(runUntil(
+        {&b}, [&] { return b.complete(); }, 30000ms));
+    EXPECT_GT(b.client().stats().bytes, before);
+    EXPECT_EQ(b.summary()["requests"].size(), 2u);
+    EXPECT_GE(psnr(a.image(), b.image()), 50.0);
+}
