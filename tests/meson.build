@@ -24,6 +24,7 @@ test_suites = {
   'render' : 'test_render.cpp',
   'shading' : 'test_shading.cpp',
   'node_cache' : 'test_node_cache.cpp',
+  'view_culling' : 'test_view_culling.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites
@@ -65,6 +66,12 @@ if benchmark_dep.found()
     dependencies : [transport_dep, benchmark_dep])
   benchmark('transport', bench_transport, env : test_env, timeout : 900)
 endif
+
+# Culling by transfer function (over loopback) and sub-pixel deferral on ch2: bytes saved and the final image's
+# PSNR per preset (a table and bench_culling.csv; no timing, so no Google Benchmark).
+bench_culling = executable('bench_culling', 'bench_culling.cpp', 'test_util.cpp',
+  dependencies : [transport_dep])
+benchmark('culling', bench_culling, env : test_env, timeout : 1800)
 
 # Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this
 # benchmark alone, never by the product.

@@ -735,3 +735,61 @@ TEST_P(Transport, aCacheBudgetEvictsFarNodesAndAFoveaComingBackFetchesThemAgain)
         maxChannelDifference(viewer.image(), offlineImage(store, {Scheme::RegionBased, {held}}, a)),
         0.0);
 }
+
+TEST(Culling, anEpochThatAddsNothingStillAnnouncesItselfComplete) {
+    TempDir dir;
+    Server server(serverOptions(endpointsFor("tcp", dir)));
+    server.start();
+    const Store store = Store::open(smallStore().path);
+    const FoveaRequest fovea{{20, 14, 11}, 8};
+    const std::vector<NodeKey> keys =
+        keysOf(makeSchedule(store.layout(), fovea, Scheme::RegionBased));
+    Viewer viewer(clientOptions(server));
+    viewer.start("again");
+    viewer.setFovea(fovea);
+    ASSERT_TRUE(converge({&viewer}, keys));
+    const auto deadline = Clock::now() + 8000ms;
+    while (!(viewer.client.epochProgress() && viewer.client.epochProgress()->complete()) &&
+           Clock::now() < deadline)
+        viewer.client.poll(20ms);
+    ASSERT_TRUE(viewer.client.epochProgress()->complete());
+    EXPECT_EQ(viewer.client.epochProgress()->nodes, keys.size());
+    // The same fovea again: nothing new to send, yet one node (sent again) says the epoch is done.
+    const wire::FoveaAccepted again = viewer.client.setFovea(fovea, Scheme::RegionBased);
+    EXPECT_EQ(again.nodesScheduled, 1u);
+    while (!(viewer.client.epochProgress()->epoch == again.epoch &&
+             viewer.client.epochProgress()->complete()) &&
+           Clock::now() < deadline)
+        viewer.client.poll(20ms);
+    EXPECT_EQ(viewer.client.epochProgress()->epoch, again.epoch);
+    EXPECT_TRUE(viewer.client.epochProgress()->complete());
+    EXPECT_EQ(viewer.client.stats().nodes, keys.size()); // nothing decoded twice
+    EXPECT_EQ(server.stats().nodesPublished, keys.size() + 1);
+}
+
+TEST(Culling, withoutSpareSequencesAnEmptyEpochIsCompleteForItsRequesterAtOnce) {
+    // 32³ fills its root grid: no node lies wholly in padding, so no sequence is spare for an
+    // announcement (a stream never publishes more sequences than the volume has nodes).
+    TempDir dir;
+    ServerOptions o = serverOptions(endpointsFor("tcp", dir));
+    o.stores = {prepared({32, 32, 32}, 3).path};
+    Server server(o);
+    server.start();
+    const Store store = Store::open(o.stores[0]);
+    const FoveaRequest fovea{{16, 16, 16}, 8};
+    const std::vector<NodeKey> keys =
+        keysOf(makeSchedule(store.layout(), fovea, Scheme::RegionBased));
+    Client client(clientOptions(server));
+    client.connect();
+    client.join("full", "v3", true);
+    client.setFovea(fovea, Scheme::RegionBased);
+    const auto deadline = Clock::now() + 8000ms;
+    while (!client.holdsAll(keys) && Clock::now() < deadline) client.poll(20ms);
+    ASSERT_TRUE(client.holdsAll(keys));
+    const wire::FoveaAccepted again = client.setFovea(fovea, Scheme::RegionBased);
+    EXPECT_EQ(again.nodesScheduled, 0u);
+    ASSERT_TRUE(client.epochProgress().has_value());
+    EXPECT_EQ(client.epochProgress()->epoch, again.epoch);
+    EXPECT_TRUE(client.epochProgress()->complete());
+    EXPECT_EQ(server.stats().nodesPublished, keys.size());
+}

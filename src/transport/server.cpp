@@ -2,6 +2,7 @@
 
 #include "error.h"
 #include "schedule.h"
+#include "view_culling.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -58,6 +59,26 @@ wire::VolumeMeta metaOf(const Store& store, std::string name) {
     return v;
 }
 
+// What a SetFovea asks to leave out or put off. A transfer function the classify table refuses
+// (the wire allows repeated values, a TransferFunction does not) culls nothing.
+ViewNeeds needsOf(const wire::SetFovea& set, const Store& store) {
+    ViewNeeds needs;
+    needs.pixelMm = set.pixelMm;
+    if (set.transferFunction.empty()) return needs;
+    TransferFunction tf;
+    tf.name = "SetFovea.transfer_function";
+    tf.units = set.tfUnits == wire::TfUnits::Physical ? TransferFunction::Units::Physical
+                                                      : TransferFunction::Units::Normalized;
+    for (const wire::TfPoint& p : set.transferFunction)
+        tf.points.push_back({p.value, p.r, p.g, p.b, p.a});
+    try {
+        (void)TransparencyTest(tf, store.header());
+        needs.cull = std::move(tf);
+    } catch (const Error&) {
+    }
+    return needs;
+}
+
 std::string boundEndpoint(zmq::socket_t& socket, const std::string& endpoint, const char* what) {
     try {
         socket.bind(endpoint);
@@ -83,9 +104,16 @@ struct Server::Stream {
     size_t volume = 0;
     uint32_t epoch = 0;
     std::vector<wire::SetFovea> foveas; // by epoch - 1: what each epoch's nodes were sent for
-    std::vector<Sent> sent;             // by sequence: what went out, to send it again alike
-    std::vector<uint8_t> published;     // by node index
-    std::deque<Fresh> fresh;            // the current schedule's nodes not yet published
+    // By epoch - 1: its sequences first .. first + nodes - 1, and where each iteration ends.
+    struct Plan {
+        uint64_t first = 0, nodes = 0;
+        std::vector<uint64_t> iterationLast; // by iteration - 1
+    };
+    std::vector<Plan> plans;
+    std::vector<Sent> sent;         // by sequence: what went out, to send it again alike
+    std::vector<uint8_t> published; // by node index
+    std::deque<Fresh> fresh;        // the current schedule's nodes not yet published
+    uint64_t spare = 0;             // sequences left for announcing epochs that add nothing
     // Sequences to publish again, each on the topic it was asked for on: the stream's, or the
     // asking viewer's own (so the stream's other viewers are not sent it again). Repeated
     // requests queue a (sequence, topic) once.
@@ -99,6 +127,30 @@ struct Server::Stream {
     void queueResend(uint64_t sequence, const std::string& topic) {
         if (!resendQueued.emplace(sequence, topic).second) return;
         resends.push_back({sequence, topic});
+    }
+    // The new epoch's nodes not yet published, in schedule order, and its Plan.
+    void plan(const Schedule& schedule, const Layout& layout) {
+        Plan& p = plans.emplace_back();
+        p.first = sent.size();
+        for (size_t i = 0; i < schedule.iterations.size(); ++i) {
+            for (const NodeKey& key : schedule.iterations[i]) {
+                const int64_t node = layout.indexOf(key);
+                if (!published[static_cast<size_t>(node)])
+                    fresh.push_back({node, static_cast<uint16_t>(i + 1)});
+            }
+            // An iteration that adds nothing ends where the one before did.
+            p.iterationLast.push_back(p.first + std::max<uint64_t>(fresh.size(), 1) - 1);
+        }
+        // An epoch that adds nothing still announces itself (and that it is complete) with one
+        // node it needs sent again: the schedule's first, an average block. With no spare
+        // sequence left only its requester learns of it (FoveaAccepted: nothing scheduled).
+        if (fresh.empty() && spare > 0 && !schedule.iterations.empty() &&
+            !schedule.iterations[0].empty()) {
+            --spare;
+            fresh.push_back({layout.indexOf(schedule.iterations[0][0]), 1});
+            for (uint64_t& last : p.iterationLast) last = p.first;
+        }
+        p.nodes = fresh.size();
     }
 };
 
@@ -116,6 +168,14 @@ Server::Server(ServerOptions options)
         for (int n = 2; names.count(name); ++n) name = fmt::format("{}-{}", volumeName(path), n);
         names.insert(name);
         volumes_.push_back(metaOf(stores_.back(), name));
+        // Nodes wholly in padding are never scheduled: their sequences are free for epochs that
+        // announce themselves with a node sent again, so a stream never publishes more
+        // sequences than the volume has nodes (which a viewer relies on to bound its books).
+        const Layout& layout = stores_.back().layout();
+        uint64_t spare = 0;
+        for (int64_t i = 0; i < layout.nodeCount(); ++i)
+            spare += layout.touchesVolume(layout.keyOf(i)) ? 0 : 1;
+        spareSequences_.push_back(spare);
     }
     wire::Welcome welcome{wire::kProtocolVersion, options_.name, volumes_};
     std::string why;
@@ -155,6 +215,8 @@ ServerStats Server::stats() const {
     s.nodesResent = stats_.nodesResent;
     s.bytesPublished = stats_.bytesPublished;
     s.streams = stats_.streams;
+    s.nodesCulled = stats_.nodesCulled;
+    s.nodesDeferred = stats_.nodesDeferred;
     return s;
 }
 
@@ -281,6 +343,7 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
             stream->name = join->stream;
             stream->volume = static_cast<size_t>(v - volumes_.begin());
             stream->published.assign(static_cast<size_t>(v->nodeCount), 0);
+            stream->spare = spareSequences_[stream->volume];
             it = streams_.emplace(join->stream, std::move(stream)).first;
             stats_.streams = streams_.size();
         } else if (!join->volume.empty() && volumes_[it->second->volume].name != join->volume) {
@@ -304,16 +367,15 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         // The rest of the old schedule is dropped unsent: what the new one needs is in it again.
         ++s->epoch;
         s->foveas.push_back(*set);
-        s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
+        s->foveas.back().transferFunction.clear(); // centre, size, scheme, pixel_mm are sent on
         s->fresh.clear();
-        // The transfer function is not used to cull yet: the whole schedule goes out.
-        const Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
-        for (size_t i = 0; i < schedule.iterations.size(); ++i)
-            for (const NodeKey& key : schedule.iterations[i]) {
-                const int64_t node = layout.indexOf(key);
-                if (!s->published[static_cast<size_t>(node)])
-                    s->fresh.push_back({node, static_cast<uint16_t>(i + 1)});
-            }
+        Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
+        // What the viewer cannot see is left out, what is finer than its pixels goes last.
+        const ScheduleShape shape =
+            shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
+        stats_.nodesCulled += static_cast<uint64_t>(shape.culled);
+        stats_.nodesDeferred += static_cast<uint64_t>(shape.deferred);
+        s->plan(schedule, layout);
         return reply(peer, id,
                      wire::FoveaAccepted{s->name, s->epoch, s->sent.size(), s->fresh.size()});
     }
@@ -415,6 +477,11 @@ void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic
     e.foveaCentre = fovea.centre;
     e.foveaSize = fovea.size;
     e.scheme = fovea.scheme;
+    e.pixelMm = fovea.pixelMm;
+    const Stream::Plan& plan = stream.plans[sent.epoch - 1];
+    e.epochFirstSequence = plan.first;
+    e.epochNodes = plan.nodes;
+    e.iterationLastSequence = plan.iterationLast[sent.iteration - 1];
     const std::span<const uint8_t> envelope = envelopes_.write(e);
     const std::span<const uint8_t> code = store.code(sent.node);
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);

@@ -42,6 +42,8 @@ struct ServerStats {
     uint64_t nodesResent = 0;     // republished by Resend or Snapshot
     uint64_t bytesPublished = 0;  // payload bytes of both
     uint64_t streams = 0;
+    uint64_t nodesCulled = 0;   // left out of schedules as transparent (SetFovea's function)
+    uint64_t nodesDeferred = 0; // put last as finer than a pixel (SetFovea.pixel_mm)
 };
 
 // The streaming server (DESIGN.md, Streaming): stores memory-mapped, a ROUTER for control and a
@@ -88,6 +90,7 @@ private:
     // mappings until the context has ended.
     std::vector<Store> stores_;
     std::vector<wire::VolumeMeta> volumes_;
+    std::vector<uint64_t> spareSequences_; // per volume: its nodes no schedule holds
     zmq::context_t context_;
     zmq::socket_t control_, data_;
     std::string controlEndpoint_, dataEndpoint_;
@@ -101,7 +104,7 @@ private:
     std::thread thread_;
     struct AtomicStats {
         std::atomic<uint64_t> controlMessages{0}, badMessages{0}, errorsSent{0}, nodesPublished{0},
-            nodesResent{0}, bytesPublished{0}, streams{0};
+            nodesResent{0}, bytesPublished{0}, streams{0}, nodesCulled{0}, nodesDeferred{0};
     } stats_;
 };
 
