@@ -350,6 +350,29 @@ TEST(Raycast, oddImageSizesAndZoomFrameTheVolume) {
     EXPECT_GT(out.at(8, 8).a, 0.5f);
 }
 
+TEST(Raycast, aGivenValueRangeIsWhatTheTransferFunctionSpans) {
+    const Volume ml = marschnerLobb(41);
+    const auto [lo, hi] = std::ranges::minmax(ml.voxels);
+    const View v = view(30, 20);
+    const Image own = raycast(ml, thresholdTf(), v);
+    RaycastOptions same, wider;
+    same.valueRange = std::array<double, 2>{double(lo), double(hi)};
+    wider.valueRange = std::array<double, 2>{double(lo), 2.0 * hi};
+    EXPECT_TRUE(identical(raycast(ml, thresholdTf(), v, same), own));
+    // Over twice the range every value sits at half its normalized place: the threshold hides more.
+    const Image dimmer = raycast(ml, thresholdTf(), v, wider);
+    double alphaOwn = 0, alphaDimmer = 0;
+    for (int y = 0; y < own.height(); ++y)
+        for (int x = 0; x < own.width(); ++x) {
+            alphaOwn += own.at(x, y).a;
+            alphaDimmer += dimmer.at(x, y).a;
+        }
+    EXPECT_LT(alphaDimmer, 0.5 * alphaOwn);
+    RaycastOptions reversed;
+    reversed.valueRange = std::array<double, 2>{double(hi), double(lo)};
+    EXPECT_THROW(raycast(ml, thresholdTf(), v, reversed), Error);
+}
+
 TEST(Raycast, refusesAnImpossibleViewOrVolume) {
     const Volume cube = uniformVolume({8, 8, 8});
     const TransferFunction tf = constantTf(1, 1, 1, 0.1f);

@@ -268,9 +268,17 @@ Image raycast(const Volume& volume, const TransferFunction& tf, const View& view
              options.terminationTransmittance);
     const Camera cam = makeCamera(view, dims, volume.info.spacing);
 
-    const auto [minIt, maxIt] = std::minmax_element(volume.voxels.begin(), volume.voxels.end());
+    std::array<double, 2> range;
+    if (options.valueRange) {
+        range = *options.valueRange;
+        if (!(std::isfinite(range[0]) && std::isfinite(range[1]) && range[0] <= range[1]))
+            fail("raycast: value range {} .. {} must be finite and ordered", range[0], range[1]);
+    } else {
+        const auto [minIt, maxIt] = std::minmax_element(volume.voxels.begin(), volume.voxels.end());
+        range = {static_cast<double>(*minIt), static_cast<double>(*maxIt)};
+    }
     const double stepMm = options.stepVoxels * cam.referenceMm;
-    const ClassifyTable table(tf, volume.info, *minIt, *maxIt, stepMm, cam.referenceMm);
+    const ClassifyTable table(tf, volume.info, range[0], range[1], stepMm, cam.referenceMm);
 
     Tracer tracer;
     tracer.voxels = volume.voxels.data();
