@@ -41,6 +41,7 @@ summary({
   'buildtype' : get_option('buildtype'),
   'fuzzing engine' : get_option('fuzzing') ? 'libFuzzer' : 'corpus replay',
   'benchmarks' : benchmark_dep.found(),
+  'zfp (bench_lossy)' : zfp_dep.found(),
 }, section : 'Configuration')
 summary({
   'zlib' : zlib_dep.version(),

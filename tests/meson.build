@@ -74,3 +74,16 @@ if benchmark_dep.found() and volpack_dep.found()
     dependencies : [core_dep, benchmark_dep, volpack_dep])
   benchmark('render', bench_render, env : test_env, timeout : 1800)
 endif
+
+# Our lossy store beside zfp (Debian libzfp-dev): linked by this benchmark alone, never by the
+# product. Debian ships no zfp.pc, and its CMake package needs OpenMP for C, which meson's CMake
+# probe of a C++ project cannot satisfy: the library and header are found directly.
+zfp_dep = dependency('zfp', required : false, method : 'pkg-config')
+if not zfp_dep.found()
+  zfp_dep = cxx.find_library('zfp', required : false, has_headers : ['zfp.h'])
+endif
+if zfp_dep.found()
+  bench_lossy = executable('bench_lossy', 'bench_lossy.cpp', 'test_util.cpp',
+    dependencies : [core_dep, zfp_dep])
+  benchmark('lossy', bench_lossy, env : test_env, timeout : 1800)
+endif
