@@ -123,6 +123,7 @@ Options parseOptions(int argc, char** argv) {
 struct Quality {
     double volumePsnr = kNaN; // dB, peak = the original's value range
     int64_t maxError = 0;     // largest |voxel - original|
+    double meanError = 0;     // mean of voxel - original: a bias every ray integrates
     std::array<double, kPresets.size()> renderPsnr{};
 };
 
@@ -148,13 +149,16 @@ public:
                  rebuilt.info.dims[1], rebuilt.info.dims[2], original_.info.dims[0],
                  original_.info.dims[1], original_.info.dims[2]);
         Quality q;
-        double squares = 0;
+        double squares = 0, sum = 0;
         for (size_t i = 0; i < original_.voxels.size(); ++i) {
             const int64_t d = int64_t{rebuilt.voxels[i]} - original_.voxels[i];
             q.maxError = std::max(q.maxError, d < 0 ? -d : d);
             squares += static_cast<double>(d * d);
+            sum += static_cast<double>(d);
         }
-        const double mse = squares / static_cast<double>(original_.voxels.size());
+        const double n = static_cast<double>(original_.voxels.size());
+        const double mse = squares / n;
+        q.meanError = sum / n;
         const double peak = range_[1] - range_[0];
         q.volumePsnr = mse == 0 ? kInf : 10 * std::log10(peak * peak / mse);
         for (size_t p = 0; p < kPresets.size(); ++p)
@@ -443,7 +447,7 @@ void writeCsv(const std::string& path, const std::vector<Row>& rows, int64_t vox
     std::ofstream out(path);
     if (!out) fail("{}: cannot write the CSV", path);
     out << "preset,codec,mode,setting,bytes,bits_per_voxel,render_psnr,volume_psnr,max_error,"
-           "match_error,compress_ms,decompress_ms\n";
+           "mean_error,match_error,compress_ms,decompress_ms\n";
     auto num = [](double v) {
         if (std::isnan(v)) return std::string();
         if (std::isinf(v)) return std::string(v > 0 ? "inf" : "-inf");
@@ -455,7 +459,7 @@ void writeCsv(const std::string& path, const std::vector<Row>& rows, int64_t vox
         out << r.preset << ',' << r.codec << ',' << r.mode << ',' << num(r.setting) << ','
             << r.bytes << ',' << num(8.0 * static_cast<double>(r.bytes) / voxels) << ','
             << num(r.quality.renderPsnr[r.presetIndex]) << ',' << num(r.quality.volumePsnr) << ','
-            << r.quality.maxError << ','
+            << r.quality.maxError << ',' << num(r.quality.meanError) << ','
             << (r.matchError ? std::to_string(*r.matchError) : std::string()) << ','
             << num(r.compressMs) << ',' << num(r.decompressMs) << '\n';
     if (!out.flush()) fail("{}: write failed", path);
@@ -512,9 +516,9 @@ int run(const Options& options) {
         std::printf("\n%s: bytes at equal rendered PSNR (zfp accuracy and rate matched to "
                     "within %.1f dB of ours)\n",
                     kPresets[p], kMatchDb);
-        std::printf("%4s | %9s %7s %7s %4s | %8s %9s %7s %7s %4s %6s | %6s %9s %7s %6s\n", "E",
-                    "fovea B", "img dB", "vol dB", "err", "zfp tol", "zfp B", "img dB", "vol dB",
-                    "err", "ratio", "bpv", "rate B", "img dB", "ratio");
+        std::printf("%4s | %9s %7s %7s %4s %6s | %8s %9s %7s %7s %4s %6s %6s | %6s %9s %7s %6s\n",
+                    "E", "fovea B", "img dB", "vol dB", "err", "bias", "zfp tol", "zfp B", "img dB",
+                    "vol dB", "err", "bias", "ratio", "bpv", "rate B", "img dB", "ratio");
         for (const OursPoint& o : ours) {
             const double target = o.quality.renderPsnr[p];
             Row mine{kPresets[p], "fovea", "max-error", double(o.maxError), o.bytes,
@@ -544,13 +548,14 @@ int run(const Options& options) {
                                 rate->quality, p, o.maxError});
             }
             std::printf(
-                "%4d | %9llu %7s %7s %4lld | %8s %9llu %7s %7s %4lld %6.2f | %6s %9s "
-                "%7s %6s\n",
+                "%4d | %9llu %7s %7s %4lld %+6.3f | %8s %9llu %7s %7s %4lld %+6.3f %6.2f | %6s "
+                "%9s %7s %6s\n",
                 o.maxError, static_cast<unsigned long long>(o.bytes), db(target).c_str(),
                 db(o.quality.volumePsnr).c_str(), static_cast<long long>(o.quality.maxError),
-                exact ? "lossless" : db(acc.setting.value).c_str(),
+                o.quality.meanError, exact ? "lossless" : db(acc.setting.value).c_str(),
                 static_cast<unsigned long long>(acc.bytes), db(acc.quality.renderPsnr[p]).c_str(),
                 db(acc.quality.volumePsnr).c_str(), static_cast<long long>(acc.quality.maxError),
+                acc.quality.meanError,
                 static_cast<double>(o.bytes) / static_cast<double>(acc.bytes),
                 rate ? db(rate->setting.value).c_str() : "-",
                 rate ? std::to_string(rate->bytes).c_str() : "-",
@@ -563,7 +568,7 @@ int run(const Options& options) {
                             s->bytes, s->quality, p, std::nullopt});
     }
     std::printf("(ratio: fovea bytes / zfp bytes at the same rendered PSNR; bpv: zfp rate in "
-                "bits per value; err: largest voxel error)\n");
+                "bits per value; err: largest voxel error; bias: mean voxel error)\n");
 
     std::printf("\nzfp's own settings (the curves): bytes, volume dB, max error, rendered dB "
                 "per preset\n");
