@@ -107,6 +107,24 @@ TEST(Store, lossyModeKeepsEveryVoxelWithinTheStatedError) {
     }
 }
 
+// The lifting's low band is the floor of a pair's mean; the half it drops comes back from the
+// detail's parity. Under an even step every rebuilt detail is even, so every pair lost that half
+// (here a mean error of -0.22 at E = 4, -0.47 at 8), and a ray integrates it through the volume.
+// Odd steps keep the parity of every detail that quantizes to a nonzero index. (At large bounds
+// most indices are zero, which is even: there the bias remains, -0.56 at E = 32.)
+TEST(Store, lossyStepsAreOddSoSmallBoundsKeepTheVolumesMean) {
+    TempDir dir;
+    const Volume volume = fovea::testing::seededVolume({48, 40, 36}, VoxelType::U8, 5);
+    for (int32_t e : {4, 6, 8, 12}) {
+        PrepOptions options;
+        options.maxError = e;
+        const Volume back = prepareAndReconstruct(volume, options, dir.file("m.fvs"));
+        double sum = 0;
+        for (size_t i = 0; i < volume.voxels.size(); ++i) sum += back.voxels[i] - volume.voxels[i];
+        EXPECT_LT(std::fabs(sum / static_cast<double>(volume.voxels.size())), 0.1) << "E = " << e;
+    }
+}
+
 TEST(Store, lossyModeHoldsItsBoundForTheThesisTransformAndEdgePadding) {
     TempDir dir;
     const Volume volume = fovea::testing::seededVolume({40, 33, 17}, VoxelType::I16, 13);

@@ -96,7 +96,7 @@ public:
                 if (attempt > 0) ++report_.rootsRefined;
                 return steps;
             }
-            for (auto& s : steps) s = std::max(1, s / 2);
+            for (auto& s : steps) s = oddStep(s / 2);
         }
     }
 
