@@ -475,14 +475,15 @@ int run(const Options& options) {
     if (!head) fail("{}: unreadable", *path);
     const Volume& original = *head;
     const int64_t voxels = voxelCount(original.info.dims);
-    std::printf("ch2.nii.gz %lldx%lldx%lld %s (%lld voxels, %lld raw bytes); renders %dx%d yaw "
-                "%.0f pitch %.0f over the original's range\n",
+    const auto [lo, hi] = std::ranges::minmax(original.voxels);
+    std::printf("ch2.nii.gz %lldx%lldx%lld %s (%lld voxels, %lld raw bytes, values %d..%d); "
+                "renders %dx%d yaw %.0f pitch %.0f over the original's range\n",
                 static_cast<long long>(original.info.dims[0]),
                 static_cast<long long>(original.info.dims[1]),
                 static_cast<long long>(original.info.dims[2]),
                 std::string(voxelTypeName(original.info.storedType)).c_str(),
                 static_cast<long long>(voxels),
-                static_cast<long long>(voxels * voxelTypeBytes(original.info.storedType)),
+                static_cast<long long>(voxels * voxelTypeBytes(original.info.storedType)), lo, hi,
                 kImageSide, kImageSide, kYaw, kPitch);
     const Judge judge(original, options.threads);
     Zfp zfp(original, judge);
@@ -525,6 +526,11 @@ int run(const Options& options) {
                      o.quality,   p,       o.maxError,  o.compressMs,       o.decompressMs};
             rows.push_back(mine);
             const bool exact = std::isinf(target);
+            // A zfp PSNR that no setting brought within kMatchDb of ours is starred.
+            auto shown = [&](double v) {
+                const bool close = std::fabs(v - target) <= kMatchDb || (exact && std::isinf(v));
+                return db(v) + (close ? "" : "*");
+            };
             const ZfpPoint& acc =
                 exact ? reversible : zfp.match(ZfpMode::Accuracy, p, target, -1, 10);
             Row accRow{kPresets[p],
@@ -553,13 +559,13 @@ int run(const Options& options) {
                 o.maxError, static_cast<unsigned long long>(o.bytes), db(target).c_str(),
                 db(o.quality.volumePsnr).c_str(), static_cast<long long>(o.quality.maxError),
                 o.quality.meanError, exact ? "lossless" : db(acc.setting.value).c_str(),
-                static_cast<unsigned long long>(acc.bytes), db(acc.quality.renderPsnr[p]).c_str(),
-                db(acc.quality.volumePsnr).c_str(), static_cast<long long>(acc.quality.maxError),
-                acc.quality.meanError,
+                static_cast<unsigned long long>(acc.bytes),
+                shown(acc.quality.renderPsnr[p]).c_str(), db(acc.quality.volumePsnr).c_str(),
+                static_cast<long long>(acc.quality.maxError), acc.quality.meanError,
                 static_cast<double>(o.bytes) / static_cast<double>(acc.bytes),
                 rate ? db(rate->setting.value).c_str() : "-",
                 rate ? std::to_string(rate->bytes).c_str() : "-",
-                rate ? db(rate->quality.renderPsnr[p]).c_str() : "-",
+                rate ? shown(rate->quality.renderPsnr[p]).c_str() : "-",
                 rate ? db(static_cast<double>(o.bytes) / static_cast<double>(rate->bytes)).c_str()
                      : "-");
         }
@@ -568,7 +574,8 @@ int run(const Options& options) {
                             s->bytes, s->quality, p, std::nullopt});
     }
     std::printf("(ratio: fovea bytes / zfp bytes at the same rendered PSNR; bpv: zfp rate in "
-                "bits per value; err: largest voxel error; bias: mean voxel error)\n");
+                "bits per value; err: largest voxel error; bias: mean voxel error; *: not within "
+                "0.1 dB)\n");
 
     std::printf("\nzfp's own settings (the curves): bytes, volume dB, max error, rendered dB "
                 "per preset\n");
@@ -603,6 +610,7 @@ int run(const Options& options) {
 } // namespace
 
 int main(int argc, char** argv) {
+    std::setvbuf(stdout, nullptr, _IOLBF, 0); // lines as they come, also into a log file
     try {
         return run(parseOptions(argc, argv));
     } catch (const fovea::Error& e) {
