@@ -17,6 +17,7 @@ test_suites = {
   'store' : 'test_store.cpp',
   'foveation' : 'test_foveation.cpp',
   'schedule' : 'test_schedule.cpp',
+  'foveal_priority' : 'test_foveal_priority.cpp',
   'image' : 'test_image.cpp',
   'metrics' : 'test_metrics.cpp',
   'transfer_function' : 'test_transfer_function.cpp',

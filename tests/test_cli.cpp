@@ -76,10 +76,12 @@ TEST(Cli, prepInfoPlanExportValidateOnAPhantom) {
     run = runFovea("plan --json " + store + " --fovea 20,20,20 --fovea-size 10");
     ASSERT_EQ(run.status, 0) << run.out;
     const auto plan = nlohmann::json::parse(run.out);
-    ASSERT_EQ(plan["schemes"].size(), 2u);
-    // Both schemes send the same blocks in all.
-    EXPECT_EQ(plan["schemes"][0]["iterations"].back()["cumulative_blocks"],
-              plan["schemes"][1]["iterations"].back()["cumulative_blocks"]);
+    ASSERT_EQ(plan["schemes"].size(), 3u);
+    // Every scheme sends the same blocks in all.
+    for (int s = 1; s < 3; ++s)
+        EXPECT_EQ(plan["schemes"][0]["iterations"].back()["cumulative_blocks"],
+                  plan["schemes"][s]["iterations"].back()["cumulative_blocks"]);
+    EXPECT_EQ(plan["schemes"][2]["scheme"], "foveal-priority");
 
     run = runFovea("export " + store + " " + dir.file("back.nii"));
     EXPECT_EQ(run.status, 0) << run.out;

@@ -78,6 +78,8 @@ std::vector<ControlMessage> sampleControls() {
     out.push_back(message(SnapshotDone{"lecture-1", 1, 0}, 6));
     out.push_back(message(Leave{"lecture-1"}, UINT32_MAX));
     out.push_back(message(ErrorReply{ErrorCode::VersionMismatch, "protocol 2 wanted, 1 spoken"}));
+    out.push_back(message(
+        SetFovea{"s", {100, 105, 75}, 50, Scheme::FovealPriority, {}, TfUnits::Normalized}, 7));
     return out;
 }
 
@@ -124,6 +126,9 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     zeros.key = NodeKey{kAverageLevel, 0, 0, 0};
     zeros.coefficientCount = 8;
     out.push_back(zeros);
+    NodeEnvelope ours = sampleEnvelope(1);
+    ours.scheme = Scheme::FovealPriority;
+    out.push_back(ours);
     return out;
 }
 
@@ -392,6 +397,8 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(fovea([](SetFovea& f) { f.centre[2] = kMaxAxis; }), "SetFovea.centre");
     has(fovea([](SetFovea& f) { f.size = 0; }), "SetFovea.size: 0");
     has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(7); }), "SetFovea.scheme: 7");
+    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(4); }), "SetFovea.scheme: 4");
+    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(0); }), "SetFovea.scheme: 0");
     has(fovea([](SetFovea& f) { f.tfUnits = static_cast<TfUnits>(0); }), "SetFovea.tf_units");
     has(fovea([](SetFovea& f) {
             f.transferFunction = {{0, 0, 0, 0, std::nanf("")}};
@@ -477,16 +484,31 @@ TEST(WireCorpus, seedsDecodeAsTheirNamesSay) {
     if (std::getenv("FOVEA_WRITE_WIRE_CORPUS")) {
         std::filesystem::create_directories(dir);
         std::map<std::string, std::vector<uint8_t>> seeds;
-        const char* names[] = {"hello",  "welcome",      "join_create",   "join",
-                               "joined", "set_fovea_tf", "set_fovea",     "fovea_accepted",
-                               "resend", "snapshot",     "snapshot_done", "snapshot_empty",
-                               "leave",  "error"};
+        // One name per sampleControls() entry, in its order.
+        const std::vector<std::string> names = {"hello",
+                                                "welcome",
+                                                "join_create",
+                                                "join",
+                                                "joined",
+                                                "set_fovea_tf",
+                                                "set_fovea",
+                                                "fovea_accepted",
+                                                "resend",
+                                                "resend_own_topic",
+                                                "snapshot",
+                                                "snapshot_own_topic",
+                                                "snapshot_done",
+                                                "snapshot_empty",
+                                                "leave",
+                                                "error",
+                                                "set_fovea_foveal_priority"};
         const auto controls = sampleControls();
-        for (size_t i = 0; i < controls.size(); ++i)
-            seeds[std::string("ok_") + names[i]] = encode(controls[i]);
+        ASSERT_EQ(names.size(), controls.size());
+        for (size_t i = 0; i < controls.size(); ++i) seeds["ok_" + names[i]] = encode(controls[i]);
         seeds["ok_envelope_detail"] = encode(sampleEnvelope());
         seeds["ok_envelope_average"] = encode(sampleEnvelope(kAverageLevel));
         seeds["ok_envelope_extremes"] = encode(sampleEnvelopes()[3]);
+        seeds["ok_envelope_foveal_priority"] = encode(sampleEnvelopes()[5]);
         std::vector<uint8_t> cut = encode(controls[1]);
         cut.resize(cut.size() / 2);
         seeds["bad_truncated_welcome"] = cut;

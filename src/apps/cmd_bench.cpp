@@ -1,6 +1,7 @@
 #include "cli_util.h"
 #include "commands.h"
 #include "error.h"
+#include "foveal_priority.h"
 #include "foveated_render.h"
 #include "metrics.h"
 #include "png_io.h"
@@ -29,7 +30,56 @@ struct BenchRenderArgs {
     std::string csv;
     std::string frames;
     int repeats = 3;
+    bool perNode = false;
 };
+
+// One row of the table: an image after some nodes, against the truth.
+struct CurvePoint {
+    int64_t bytes = 0;
+    double fovealRmse = 0;
+};
+
+// Bytes sent when the last of `milestone` has been (all of the schedule's bytes if never).
+int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
+                       const std::vector<NodeKey>& milestone) {
+    std::vector<bool> wanted(static_cast<size_t>(store.layout().nodeCount()), false);
+    int64_t left = 0;
+    for (const NodeKey& key : milestone) {
+        wanted[static_cast<size_t>(store.layout().indexOf(key))] = true;
+        ++left;
+    }
+    int64_t bytes = 0;
+    for (const auto& it : schedule.iterations)
+        for (const NodeKey& key : it) {
+            if (left == 0) return bytes;
+            bytes += store.entry(key).size;
+            if (wanted[static_cast<size_t>(store.layout().indexOf(key))]) --left;
+        }
+    return bytes;
+}
+
+// The error a step curve shows at `bytes`: that of its last point at or below them (the
+// blank image's before its first).
+double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank) {
+    double e = blank;
+    for (const CurvePoint& p : curve)
+        if (p.bytes <= bytes) e = p.fovealRmse;
+    return e;
+}
+
+// One node per iteration, each remembering the iteration it came from, so that every node's
+// image is measured.
+Schedule splitIntoNodes(const Schedule& schedule, std::vector<int>& from) {
+    Schedule out;
+    out.scheme = schedule.scheme;
+    from.clear();
+    for (size_t i = 0; i < schedule.iterations.size(); ++i)
+        for (const NodeKey& key : schedule.iterations[i]) {
+            out.iterations.push_back({key});
+            from.push_back(static_cast<int>(i + 1));
+        }
+    return out;
+}
 
 // Accuracy against speed and bytes: each scheme's iterations, each image against the ray-cast
 // truth of the whole volume, over the whole image and over the fovea's projected window.
@@ -78,8 +128,19 @@ int runBenchRender(const BenchRenderArgs& args) {
                args.store, request.centre[0], request.centre[1], request.centre[2], request.size,
                view.width, view.height, view.yawDegrees, view.pitchDegrees, tf.name, window.x0,
                window.x1, window.y0, window.y1);
-    for (Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine}) {
-        const Schedule schedule = makeSchedule(layout, request, scheme);
+    const Image blank(view.width, view.height);
+    const double blankError = fovealWeightedError(blank, truth, weighting);
+    const std::vector<NodeKey> fullFovea =
+        makeSchedule(layout, request, Scheme::RegionBased).iterations.front();
+    std::vector<std::vector<CurvePoint>> curves;
+    for (Scheme scheme : kSchemes) {
+        const Schedule planned = makeSchedule(store, request, scheme);
+        std::vector<int> from;
+        const Schedule schedule = args.perNode ? splitIntoNodes(planned, from) : planned;
+        fmt::print(stderr, "{}: first image after {} bytes, full-resolution fovea after {}\n",
+                   schemeName(scheme), bytesUntilHeld(store, planned, planned.iterations.front()),
+                   bytesUntilHeld(store, planned, fullFovea));
+        curves.emplace_back();
         // Render times are the fastest of a few runs (a shared machine); images are the same
         // every run.
         std::vector<double> best;
@@ -101,18 +162,46 @@ int runBenchRender(const BenchRenderArgs& args) {
         }
         for (size_t i = 0; i < reports.size(); ++i) {
             const IterationReport& rep = reports[i];
+            const int iteration = args.perNode ? from[i] : rep.iteration;
+            const double foveal = fovealWeightedError(images[i], truth, weighting);
+            curves.back().push_back({rep.bytes, foveal});
             fmt::print(out, "{},{},{},{},{},{:.3f},{:.3f},{:.3f},{:.5f},{:.5f},{:.6f},{}\n",
-                       schemeName(scheme), rep.iteration, rep.nodes, rep.blocks, rep.bytes,
+                       schemeName(scheme), iteration, rep.nodes, rep.blocks, rep.bytes,
                        best[i] * 1e3, psnr(images[i], truth), psnr(images[i], truth, window),
-                       ssim(images[i], truth), ssim(images[i], truth, window),
-                       fovealWeightedError(images[i], truth, weighting), rep.update.partsRendered);
-            if (!args.frames.empty())
-                writePng(
-                    fmt::format("{}/{}-{}.png", args.frames, schemeName(scheme), rep.iteration),
-                    images[i]);
+                       ssim(images[i], truth), ssim(images[i], truth, window), foveal,
+                       rep.update.partsRendered);
+            const bool lastOfIteration =
+                !args.perNode || i + 1 == reports.size() || from[i + 1] != iteration;
+            if (!args.frames.empty() && lastOfIteration)
+                writePng(fmt::format("{}/{}-{}.png", args.frames, schemeName(scheme), iteration),
+                         images[i]);
         }
     }
     if (file) std::fclose(file);
+    // Is foveal-priority's step curve at or under both others' at every byte count where any
+    // of them steps?
+    std::vector<int64_t> steps;
+    for (const auto& curve : curves)
+        for (const CurvePoint& p : curve) steps.push_back(p.bytes);
+    std::sort(steps.begin(), steps.end());
+    steps.erase(std::unique(steps.begin(), steps.end()), steps.end());
+    const std::vector<CurvePoint>& ours = curves.back();
+    for (size_t other = 0; other + 1 < curves.size(); ++other) {
+        int64_t above = 0, worstAt = 0;
+        double worst = 0;
+        for (const int64_t b : steps) {
+            const double excess =
+                errorAt(ours, b, blankError) - errorAt(curves[other], b, blankError);
+            if (excess > 0) ++above;
+            if (excess > worst) {
+                worst = excess;
+                worstAt = b;
+            }
+        }
+        fmt::print(stderr, "foveal-priority against {}: above it at {} of {} step points{}\n",
+                   schemeName(kSchemes[other]), above, steps.size(),
+                   above ? fmt::format(" (most by {:.6f} at {} bytes)", worst, worstAt) : "");
+    }
     return 0;
 }
 
@@ -123,7 +212,7 @@ Command addBenchCommand(CLI::App& fovea) {
     app->require_subcommand(1);
     auto args = std::make_shared<BenchRenderArgs>();
     CLI::App* render = app->add_subcommand(
-        "render", "Per iteration of both schemes: bytes, render time, PSNR/SSIM against the truth");
+        "render", "Per iteration of every scheme: bytes, render time, PSNR/SSIM against the truth");
     render->add_option("store", args->store, "Store file")->required();
     render->add_option("--fovea", args->fovea, "Fovea centre X,Y,Z");
     render->add_option("--fovea-size", args->foveaSize, "Fovea size");
@@ -133,6 +222,8 @@ Command addBenchCommand(CLI::App& fovea) {
     render->add_option("--csv", args->csv, "Write the table here (default: standard output)");
     render->add_option("--frames", args->frames, "Write each iteration's image here as PNG");
     render->add_option("--repeats", args->repeats, "Runs; render times are the fastest");
+    render->add_flag("--per-node", args->perNode,
+                     "A row after every node, not every iteration (the finest step curve)");
     return {app, [args, render] {
                 if (!render->parsed()) fail("bench: expected a subcommand (render)");
                 return runBenchRender(*args);

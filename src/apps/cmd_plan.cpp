@@ -1,6 +1,7 @@
 #include "cli_util.h"
 #include "commands.h"
 #include "error.h"
+#include "foveal_priority.h"
 #include "schedule.h"
 #include "store.h"
 #include "store_summary.h"
@@ -16,7 +17,7 @@ struct PlanArgs {
     std::string store;
     std::string fovea;
     int64_t size = 0;
-    std::string scheme = "both";
+    std::string scheme = "all";
     bool keepPadding = false;
     bool json = false;
 };
@@ -27,12 +28,16 @@ int runPlan(const PlanArgs& args) {
     FoveaRequest request{parseTriple(args.fovea, "--fovea"), args.size};
     validateFovea(layout, request);
     std::vector<Scheme> schemes;
-    if (args.scheme == "both") {
+    if (args.scheme == "all") {
+        schemes.assign(std::begin(kSchemes), std::end(kSchemes));
+    } else if (args.scheme == "both") { // the thesis's two
         schemes = {Scheme::RegionBased, Scheme::CoarseToFine};
     } else if (const auto s = schemeFromName(args.scheme)) {
         schemes = {*s};
     } else {
-        fail("--scheme {}: expected region-based, coarse-to-fine or both", args.scheme);
+        fail("--scheme {}: expected region-based, coarse-to-fine, foveal-priority, both (the "
+             "thesis's two) or all",
+             args.scheme);
     }
     const ScheduleOptions options{!args.keepPadding};
     const std::vector<Roi> rois = roisPerLayer(layout, request);
@@ -75,7 +80,7 @@ int runPlan(const PlanArgs& args) {
     }
     nlohmann::json schemesJson = nlohmann::json::array();
     for (Scheme scheme : schemes) {
-        const Schedule schedule = makeSchedule(layout, request, scheme, options);
+        const Schedule schedule = makeSchedule(store, request, scheme, options);
         const auto rows = summarizeSchedule(store, schedule);
         nlohmann::json iterations = nlohmann::json::array();
         for (size_t i = 0; i < rows.size(); ++i)
@@ -119,7 +124,8 @@ Command addPlanCommand(CLI::App& fovea) {
             },
             "X,Y,Z"));
     app->add_option("--fovea-size", args->size, "Fovea size in voxels")->required();
-    app->add_option("--scheme", args->scheme, "region-based, coarse-to-fine or both")
+    app->add_option("--scheme", args->scheme,
+                    "region-based, coarse-to-fine, foveal-priority, both (the thesis's two) or all")
         ->capture_default_str();
     app->add_flag("--keep-padding", args->keepPadding,
                   "Keep nodes that cover only padding (the thesis's equations exactly)");

@@ -82,7 +82,8 @@ int runView(const ViewArgs& args) {
     if (!args.fovea.empty())
         o.fovea = FoveaRequest{parseTriple(args.fovea, "--fovea"), args.foveaSize};
     const auto scheme = schemeFromName(args.scheme);
-    if (!scheme) fail("--scheme {}: expected region-based or coarse-to-fine", args.scheme);
+    if (!scheme)
+        fail("--scheme {}: expected region-based, coarse-to-fine or foveal-priority", args.scheme);
     o.scheme = *scheme;
     o.view = parseViewOptions(args.view, args.image, args.zoom);
     o.tf = loadTransferFunction(args.tf);
@@ -157,9 +158,7 @@ int runView(const ViewArgs& args) {
             session.moveFovea(session.voxelAtPixel(in.mouseX, in.mouseY));
         if (in.wheel != 0)
             session.resizeFovea(std::max<int64_t>(1, session.fovea().size + 4 * in.wheel));
-        if (in.toggleScheme)
-            session.setScheme(session.scheme() == Scheme::RegionBased ? Scheme::CoarseToFine
-                                                                      : Scheme::RegionBased);
+        if (in.toggleScheme) session.setScheme(nextScheme(session.scheme()));
         if (in.nextTransferFunction) {
             preset = (preset + 1) % presets.size();
             session.setTransferFunction(transferFunctionPreset(presets[preset]));
@@ -205,7 +204,7 @@ Command addViewCommand(CLI::App& fovea) {
     app->add_option("--fovea", args->fovea,
                     "Start at this centre X,Y,Z (default: the stream's, or the volume's centre)");
     app->add_option("--fovea-size", args->foveaSize, "Fovea size")->capture_default_str();
-    app->add_option("--scheme", args->scheme, "region-based or coarse-to-fine")
+    app->add_option("--scheme", args->scheme, "region-based, coarse-to-fine or foveal-priority")
         ->capture_default_str();
     app->add_option("--view", args->view, "Yaw,pitch in degrees")->capture_default_str();
     app->add_option("--image", args->image, "Image size WIDTHxHEIGHT")->capture_default_str();

@@ -16,7 +16,7 @@ struct WindowInput {
     bool mouseMoved = false;
     double mouseX = 0, mouseY = 0; // in image pixels
     int wheel = 0;                 // clicks, up positive
-    bool toggleScheme = false;
+    bool toggleScheme = false;     // s: the next scheme, round
     bool nextTransferFunction = false;
     bool toggleFollowMouse = false;
     bool toggleOverlay = false;

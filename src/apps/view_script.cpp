@@ -40,8 +40,9 @@ std::vector<ScriptStep> parseScript(const std::string& text, const std::string& 
             } else if (command == "scheme") {
                 step.scheme = schemeFromName(argument);
                 if (!step.scheme)
-                    bad(fmt::format("scheme {}: expected region-based or coarse-to-fine",
-                                    argument));
+                    bad(fmt::format(
+                        "scheme {}: expected region-based, coarse-to-fine or foveal-priority",
+                        argument));
             } else if (command == "view") {
                 step.view = parseAngles(argument, "view");
             } else if (command == "tf") {

@@ -25,6 +25,7 @@ core_sources = files(
   # foveation
   'foveation.cpp',
   'schedule.cpp',
+  'foveal_priority.cpp',
   'store_summary.cpp',
   # rendering
   'image.cpp',

@@ -1,18 +1,34 @@
 #include "schedule.h"
 
+#include "foveal_priority.h"
+
 #include <algorithm>
 #include <vector>
 
 namespace fovea {
 
 std::string_view schemeName(Scheme scheme) {
-    return scheme == Scheme::RegionBased ? "region-based" : "coarse-to-fine";
+    switch (scheme) {
+    case Scheme::RegionBased:
+        return "region-based";
+    case Scheme::CoarseToFine:
+        return "coarse-to-fine";
+    case Scheme::FovealPriority:
+        return "foveal-priority";
+    }
+    return "unknown";
 }
 
 std::optional<Scheme> schemeFromName(std::string_view name) {
     if (name == "region-based") return Scheme::RegionBased;
     if (name == "coarse-to-fine") return Scheme::CoarseToFine;
+    if (name == "foveal-priority") return Scheme::FovealPriority;
     return std::nullopt;
+}
+
+Scheme nextScheme(Scheme scheme) {
+    const auto* it = std::find(std::begin(kSchemes), std::end(kSchemes), scheme);
+    return it == std::end(kSchemes) || it + 1 == std::end(kSchemes) ? kSchemes[0] : *(it + 1);
 }
 
 namespace {
@@ -71,6 +87,11 @@ private:
 
 Schedule makeSchedule(const Layout& layout, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options) {
+    if (scheme == Scheme::FovealPriority) {
+        const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
+        return fovealPrioritySchedule(layout, request, Spacing{1, 1, 1}, wf,
+                                      priorNodeGains(layout, wf), options);
+    }
     const std::vector<Roi> rois = roisPerLayer(layout, request);
     const int levels = layout.maxLayer();
     Scheduler scheduler(layout, options);

@@ -13,10 +13,17 @@ namespace fovea {
 enum class Scheme : uint8_t {
     RegionBased = 1,  // ROI_L at full resolution first (with its ancestors), then wider shells
     CoarseToFine = 2, // all average blocks and ROI_1 first, then ROI_2 ... ROI_L
+    // Ours (foveal_priority.h): a preview of the average blocks, then the expected drop in
+    // foveal-weighted image error per byte, best first.
+    FovealPriority = 3,
 };
+inline constexpr Scheme kSchemes[] = {Scheme::RegionBased, Scheme::CoarseToFine,
+                                      Scheme::FovealPriority};
 
 std::string_view schemeName(Scheme scheme);
 std::optional<Scheme> schemeFromName(std::string_view name);
+// The scheme after `scheme` in kSchemes, round (a viewer's key cycles through them).
+Scheme nextScheme(Scheme scheme);
 
 struct ScheduleOptions {
     // Leave out nodes whose footprint is all padding: no voxel of the original extent depends
@@ -38,6 +45,8 @@ std::vector<NodeKey> foveatedNodeSet(const Layout& layout, const FoveaRequest& r
 // L iterations (one for L = 0). Region-based iteration i adds the nodes covering ROI_{L-i+1}
 // and their ancestors not yet scheduled; the remaining average blocks join the last iteration.
 // Coarse-to-fine iteration 1 holds all average blocks and ROI_1's nodes, iteration i ROI_i's.
+// Foveal-priority needs each node's energy and size, which only a store has: here it orders by
+// priorNodeGains (foveal_priority.h); servers and benchmarks use the store's makeSchedule.
 Schedule makeSchedule(const Layout& layout, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options = {});
 

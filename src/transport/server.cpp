@@ -1,6 +1,7 @@
 #include "server.h"
 
 #include "error.h"
+#include "foveal_priority.h"
 #include "schedule.h"
 
 #include <algorithm>
@@ -307,7 +308,8 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
         s->fresh.clear();
         // The transfer function is not used to cull yet: the whole schedule goes out.
-        const Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
+        // The store's own makeSchedule: foveal-priority orders by the nodes' coefficients.
+        const Schedule schedule = makeSchedule(stores_[s->volume], set->request(), set->scheme);
         for (size_t i = 0; i < schedule.iterations.size(); ++i)
             for (const NodeKey& key : schedule.iterations[i]) {
                 const int64_t node = layout.indexOf(key);

@@ -43,7 +43,11 @@ static_assert(kAt<fb::Control::Hello, Hello> && kAt<fb::Control::Welcome, Welcom
               kAt<fb::Control::Error, ErrorReply>);
 static_assert(static_cast<size_t>(fb::Control::MAX) == std::variant_size_v<Control>);
 static_assert(static_cast<int>(fb::Scheme::RegionBased) == static_cast<int>(Scheme::RegionBased) &&
-              static_cast<int>(fb::Scheme::CoarseToFine) == static_cast<int>(Scheme::CoarseToFine));
+              static_cast<int>(fb::Scheme::CoarseToFine) ==
+                  static_cast<int>(Scheme::CoarseToFine) &&
+              static_cast<int>(fb::Scheme::FovealPriority) ==
+                  static_cast<int>(Scheme::FovealPriority) &&
+              static_cast<int>(fb::Scheme::MAX) == static_cast<int>(Scheme::FovealPriority));
 static_assert(static_cast<int>(fb::TfUnits::Normalized) == static_cast<int>(TfUnits::Normalized) &&
               static_cast<int>(fb::TfUnits::Physical) == static_cast<int>(TfUnits::Physical));
 static_assert(static_cast<int>(TfUnits::Normalized) ==
@@ -102,6 +106,7 @@ bool known(Scheme scheme) {
     switch (scheme) {
     case Scheme::RegionBased:
     case Scheme::CoarseToFine:
+    case Scheme::FovealPriority:
         return true;
     }
     return false;
