@@ -123,7 +123,18 @@ TEST(Schedule, foveaLargerThanTheVolumeSchedulesEveryNodeThatTouchesIt) {
 }
 
 TEST(Schedule, namesRoundTrip) {
-    for (Scheme s : {Scheme::RegionBased, Scheme::CoarseToFine})
-        EXPECT_EQ(schemeFromName(schemeName(s)), s);
+    for (Scheme s : kSchemes) EXPECT_EQ(schemeFromName(schemeName(s)), s);
+    EXPECT_EQ(schemeName(Scheme::FovealPriority), "foveal-priority");
     EXPECT_FALSE(schemeFromName("fastest"));
+}
+
+TEST(Schedule, nextSchemeCyclesThroughAllThree) {
+    std::set<Scheme> seen;
+    Scheme s = Scheme::RegionBased;
+    for (int i = 0; i < 3; ++i) {
+        seen.insert(s);
+        s = nextScheme(s);
+    }
+    EXPECT_EQ(s, Scheme::RegionBased);
+    EXPECT_EQ(seen.size(), 3u);
 }
