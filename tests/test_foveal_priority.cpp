@@ -214,11 +214,13 @@ TEST(FovealPriority, theStoresOrderHasTheSameShapeAndIsDeterministic) {
     MemorySource source(fovea::testing::seededVolume({70, 90, 50}, VoxelType::U16, 3));
     prepareStore(source, path, PrepOptions{});
     const Store store = Store::open(path);
+    NodeGainCache cache(store); // filled request by request, as a server's
     for (const FoveaRequest request : {FoveaRequest{{35, 45, 25}, 20}, FoveaRequest{{0, 89, 49}, 5},
                                        FoveaRequest{{69, 0, 10}, 200}}) {
         const Schedule s = makeSchedule(store, request, Scheme::FovealPriority);
         expectShape(store.layout(), request, s, {});
         EXPECT_EQ(flatten(s), flatten(makeSchedule(store, request, Scheme::FovealPriority)));
+        EXPECT_EQ(flatten(s), flatten(makeSchedule(cache, request, Scheme::FovealPriority)));
         // A store's thesis schemes are the layout's.
         EXPECT_EQ(flatten(makeSchedule(store, request, Scheme::CoarseToFine)),
                   flatten(makeSchedule(store.layout(), request, Scheme::CoarseToFine)));

@@ -6,6 +6,7 @@
 #include <bit>
 #include <cassert>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <queue>
 
@@ -153,6 +154,26 @@ std::vector<NodeGain> nodeGains(const Store& store, std::span<const NodeKey> nod
         gains.push_back(gain);
     }
     return gains;
+}
+
+NodeGainCache::NodeGainCache(const Store& store)
+    : store_(&store), energy_(static_cast<size_t>(store.layout().nodeCount()),
+                              std::numeric_limits<double>::quiet_NaN()) {}
+
+std::vector<NodeGain> NodeGainCache::gains(std::span<const NodeKey> nodes) {
+    const Layout& layout = store_->layout();
+    std::vector<NodeKey> missing;
+    for (const NodeKey& key : nodes)
+        if (std::isnan(energy_[static_cast<size_t>(layout.indexOf(key))])) missing.push_back(key);
+    const std::vector<NodeGain> decoded = nodeGains(*store_, missing);
+    for (size_t i = 0; i < missing.size(); ++i)
+        energy_[static_cast<size_t>(layout.indexOf(missing[i]))] = decoded[i].energy;
+    std::vector<NodeGain> out;
+    out.reserve(nodes.size());
+    for (const NodeKey& key : nodes)
+        out.push_back({energy_[static_cast<size_t>(layout.indexOf(key))],
+                       std::max<double>(1.0, store_->entry(key).size)});
+    return out;
 }
 
 std::vector<NodeGain> priorNodeGains(const Layout& layout, std::span<const NodeKey> nodes) {
@@ -334,6 +355,16 @@ Schedule makeSchedule(const Store& store, const FoveaRequest& request, Scheme sc
     if (scheme != Scheme::FovealPriority) return makeSchedule(layout, request, scheme, options);
     const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
     return fovealPrioritySchedule(layout, request, store.header().spacing, wf, nodeGains(store, wf),
+                                  options);
+}
+
+Schedule makeSchedule(NodeGainCache& cache, const FoveaRequest& request, Scheme scheme,
+                      const ScheduleOptions& options) {
+    const Store& store = cache.store();
+    const Layout& layout = store.layout();
+    if (scheme != Scheme::FovealPriority) return makeSchedule(layout, request, scheme, options);
+    const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
+    return fovealPrioritySchedule(layout, request, store.header().spacing, wf, cache.gains(wf),
                                   options);
 }
 

@@ -25,6 +25,19 @@ struct NodeGain {
 // the held volume loses when the node arrives (for the lifting transform up to its rounding).
 std::vector<NodeGain> nodeGains(const Store& store, std::span<const NodeKey> nodes);
 
+// The gains of one store's nodes, each node decoded once, when first asked for: a server keeps
+// one per store, so a fovea that moves decodes only the nodes it adds.
+class NodeGainCache {
+public:
+    explicit NodeGainCache(const Store& store);
+    std::vector<NodeGain> gains(std::span<const NodeKey> nodes);
+    const Store& store() const { return *store_; }
+
+private:
+    const Store* store_;
+    std::vector<double> energy_; // NaN until decoded
+};
+
 // Without a store (a viewer, which knows only the layout): a prior in which every finer level
 // carries a quarter of the energy per voxel and bytes follow coefficients. Gives the same
 // preview, node set and full-resolution milestone shape as the store's gains.
@@ -62,6 +75,9 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
 // Any scheme over a store: foveal-priority from the store's own coefficients and sizes, the
 // thesis's schemes as the layout-only makeSchedule gives them.
 Schedule makeSchedule(const Store& store, const FoveaRequest& request, Scheme scheme,
+                      const ScheduleOptions& options = {});
+// The same, with the gains from (and kept in) `cache`, which belongs to the store.
+Schedule makeSchedule(NodeGainCache& cache, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options = {});
 
 } // namespace fovea

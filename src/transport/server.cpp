@@ -1,7 +1,6 @@
 #include "server.h"
 
 #include "error.h"
-#include "foveal_priority.h"
 #include "schedule.h"
 
 #include <algorithm>
@@ -118,6 +117,7 @@ Server::Server(ServerOptions options)
         names.insert(name);
         volumes_.push_back(metaOf(stores_.back(), name));
     }
+    for (const Store& store : stores_) gains_.emplace_back(store); // stores_ moves no more
     wire::Welcome welcome{wire::kProtocolVersion, options_.name, volumes_};
     std::string why;
     if (!wire::validate(wire::ControlMessage{wire::kProtocolVersion, 0, welcome}, &why))
@@ -308,8 +308,8 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.back().transferFunction.clear(); // only centre, size and scheme are sent on
         s->fresh.clear();
         // The transfer function is not used to cull yet: the whole schedule goes out.
-        // The store's own makeSchedule: foveal-priority orders by the nodes' coefficients.
-        const Schedule schedule = makeSchedule(stores_[s->volume], set->request(), set->scheme);
+        // Foveal-priority orders by the store's node energies, each node decoded once.
+        const Schedule schedule = makeSchedule(gains_[s->volume], set->request(), set->scheme);
         for (size_t i = 0; i < schedule.iterations.size(); ++i)
             for (const NodeKey& key : schedule.iterations[i]) {
                 const int64_t node = layout.indexOf(key);

@@ -1,5 +1,6 @@
 #pragma once
 
+#include "foveal_priority.h"
 #include "pacing.h"
 #include "store.h"
 #include "wire.h"
@@ -87,6 +88,7 @@ private:
     // Before the context and sockets, so destroyed after them: payload frames point into the
     // mappings until the context has ended.
     std::vector<Store> stores_;
+    std::vector<NodeGainCache> gains_; // per store: node energies for foveal-priority
     std::vector<wire::VolumeMeta> volumes_;
     zmq::context_t context_;
     zmq::socket_t control_, data_;
