@@ -38,7 +38,7 @@ struct Schedule {
 };
 
 // The foveated node set W_f: the nodes covering every ROI_i, closed under ancestors, and all
-// average blocks. Both schemes cover exactly this set. Sorted in index order.
+// average blocks. Every scheme covers exactly this set. Sorted in index order.
 std::vector<NodeKey> foveatedNodeSet(const Layout& layout, const FoveaRequest& request,
                                      const ScheduleOptions& options = {});
 
