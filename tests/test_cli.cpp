@@ -1,4 +1,5 @@
 // The fovea command end to end: real files, the real binary, its exit codes and messages.
+#include "schedule.h"
 #include "test_util.h"
 
 #include <arpa/inet.h>
@@ -81,10 +82,12 @@ TEST(Cli, prepInfoPlanExportValidateOnAPhantom) {
     run = runFovea("plan --json " + store + " --fovea 20,20,20 --fovea-size 10");
     ASSERT_EQ(run.status, 0) << run.out;
     const auto plan = nlohmann::json::parse(run.out);
-    ASSERT_EQ(plan["schemes"].size(), 2u);
-    // Both schemes send the same blocks in all.
-    EXPECT_EQ(plan["schemes"][0]["iterations"].back()["cumulative_blocks"],
-              plan["schemes"][1]["iterations"].back()["cumulative_blocks"]);
+    ASSERT_EQ(plan["schemes"].size(), 3u);
+    // Every scheme sends the same blocks in all.
+    for (int s = 1; s < 3; ++s)
+        EXPECT_EQ(plan["schemes"][0]["iterations"].back()["cumulative_blocks"],
+                  plan["schemes"][s]["iterations"].back()["cumulative_blocks"]);
+    EXPECT_EQ(plan["schemes"][2]["scheme"], "foveal-priority");
 
     run = runFovea("export " + store + " " + dir.file("back.nii"));
     EXPECT_EQ(run.status, 0) << run.out;
@@ -209,9 +212,9 @@ std::vector<std::map<std::string, std::string>> readCsv(const std::string& text)
 } // namespace
 
 // The thesis's experiment in its shortest form: a phantom, one link slow enough that the order
-// of arrival shows (20 KB/s: about 0.3 s a scheme), both schemes through the real server and
+// of arrival shows (20 KB/s: about 0.3 s a scheme), every scheme through the real server and
 // client.
-TEST(Cli, benchThesisMeasuresEveryIterationOfBothSchemesOverAPacedLink) {
+TEST(Cli, benchThesisMeasuresEveryIterationOfEverySchemeOverAPacedLink) {
     TempDir dir;
     const std::string args = "bench thesis --source marschner-lobb:48x40x36:u8 --name ml "
                              "--fovea 20,20,18 --fovea-size 8 --rates 20KB/s --size 48 "
@@ -227,9 +230,13 @@ TEST(Cli, benchThesisMeasuresEveryIterationOfBothSchemesOverAPacedLink) {
         EXPECT_EQ(row.at("rate"), "20KB/s");
         byScheme[row.at("scheme")].push_back(row);
     }
-    ASSERT_EQ(byScheme.size(), 2u);
+    ASSERT_EQ(byScheme.size(), std::size(fovea::kSchemes));
     for (const auto& [scheme, its] : byScheme) {
-        ASSERT_EQ(its.size(), 2u) << scheme; // L = 2 iterations
+        // The thesis's schemes make L = 2 iterations; foveal-priority at least a preview and more.
+        if (scheme == "foveal-priority")
+            ASSERT_GE(its.size(), 2u) << scheme;
+        else
+            ASSERT_EQ(its.size(), 2u) << scheme;
         int64_t bytes = 0, wire = 0;
         double held = 0;
         for (size_t i = 0; i < its.size(); ++i) {
@@ -258,9 +265,11 @@ TEST(Cli, benchThesisMeasuresEveryIterationOfBothSchemesOverAPacedLink) {
     }
     const auto& rb = byScheme.at("region-based");
     const auto& ctf = byScheme.at("coarse-to-fine");
-    // Both schemes send the same node set.
+    const auto& fp = byScheme.at("foveal-priority");
+    // Every scheme sends the same node set.
     EXPECT_EQ(rb.back().at("cum_blocks"), ctf.back().at("cum_blocks"));
     EXPECT_EQ(rb.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes"));
+    EXPECT_EQ(fp.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes"));
     // The thesis's trade-off: region-based has the fovea at full resolution first,
     // coarse-to-fine a first image sooner.
     EXPECT_LT(std::stod(rb.back().at("full_res_fovea_s")),

@@ -105,4 +105,13 @@ uint64_t peakRssBytes() {
     return static_cast<uint64_t>(usage.ru_maxrss) * 1024; // Linux reports KiB
 }
 
+FovealWeighting fovealWeightingFor(const Camera& cam, const FoveaRequest& request,
+                                   const PixelWindow& window) {
+    const auto centre = projectToImage(cam, {static_cast<double>(request.centre[0]),
+                                             static_cast<double>(request.centre[1]),
+                                             static_cast<double>(request.centre[2])});
+    return {centre[0], centre[1],
+            std::max(1.0, 0.5 * std::max(window.x1 - window.x0, window.y1 - window.y0))};
+}
+
 } // namespace fovea::apps

@@ -1,5 +1,7 @@
 #pragma once
 
+#include "foveation.h"
+#include "metrics.h"
 #include "view.h"
 
 #include <array>
@@ -26,6 +28,10 @@ View parseViewOptions(const std::string& angles, const std::string& image, doubl
 // Installs SIGINT and SIGTERM handlers that set the returned flag (lock-free, so a handler may),
 // for the long-running commands' loops to poll.
 const std::atomic<bool>& stopOnSignals();
+// The benches' foveal weighting: around the fovea centre's projection, falling over half the
+// larger side of the fovea's projected window.
+FovealWeighting fovealWeightingFor(const Camera& cam, const FoveaRequest& request,
+                                   const PixelWindow& window);
 // 1536 -> "1.50 KiB"
 std::string humanBytes(uint64_t bytes);
 // Peak resident memory of this process so far, in bytes (getrusage).

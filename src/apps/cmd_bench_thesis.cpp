@@ -4,6 +4,7 @@
 #include "cli_util.h"
 #include "commands.h"
 #include "error.h"
+#include "foveal_priority.h"
 #include "metrics.h"
 #include "pacing.h"
 #include "phantoms.h"
@@ -29,9 +30,8 @@ namespace fovea::apps {
 
 namespace {
 
-// The schemes the bench runs, in this order ("Scheme 1", "Scheme 2", ... in the tables); the
-// thesis's numbers exist for its two.
-constexpr std::array kSchemes = {Scheme::RegionBased, Scheme::CoarseToFine};
+// The bench runs every scheme of kSchemes (schedule.h), in its order ("Scheme 1", "Scheme 2",
+// ... in the tables); the thesis's numbers exist for its two.
 
 constexpr const char* kDefaultRates = "50KB/s,1MB/s,30Mbit/s";
 constexpr const char* kShortRate = "1MB/s";
@@ -187,6 +187,7 @@ struct Row {
     double held = -1, transmit = -1, predicted = 0;
     double decode = 0, render = 0, shown = 0;
     double psnrFovea = 0, psnrImage = 0, ssimFovea = 0, ssimImage = 0;
+    double fovealRmse = 0; // fovealWeightedError against the truth, as `fovea bench render`'s
 };
 struct Run {
     Scheme scheme = Scheme::RegionBased;
@@ -261,7 +262,7 @@ void printTable(const Setting& setting, const Store& store, const std::vector<Ru
     const size_t iterations = runs.empty() ? 0 : runs.front().rows.size();
     for (size_t i = 0; i <= iterations; ++i) {
         const bool summary = i == iterations;
-        for (size_t s = 0; s < kSchemes.size(); ++s) {
+        for (size_t s = 0; s < std::size(kSchemes); ++s) {
             const Scheme scheme = kSchemes[s];
             const Run* any = find(scheme, rates.front());
             if (!any) continue;
@@ -304,7 +305,7 @@ void printTable(const Setting& setting, const Store& store, const std::vector<Ru
         }
     }
     fmt::print("   ");
-    for (size_t s = 0; s < kSchemes.size(); ++s)
+    for (size_t s = 0; s < std::size(kSchemes); ++s)
         fmt::print("{}Scheme {} = {}", s ? ", " : "", s + 1, schemeName(kSchemes[s]));
     fmt::print(". Ours: blocks as the thesis counts them (7 per detail node, 1 per average "
                "block) and payload kB.\n");
@@ -313,7 +314,7 @@ void printTable(const Setting& setting, const Store& store, const std::vector<Ru
                "thesis");
     for (const std::string& rate : rates) fmt::print(" {:<16}", rate);
     fmt::print("\n");
-    for (size_t s = 0; s < kSchemes.size(); ++s) {
+    for (size_t s = 0; s < std::size(kSchemes); ++s) {
         std::string thesis = "-";
         if (setting.thesis && s < setting.thesis->schemes.size()) {
             // Region-based shows the fovea at full resolution in its first iteration;
@@ -344,11 +345,11 @@ void writeCsv(const std::string& path, const Setting& setting, const std::vector
     fmt::print(file, "volume,scheme,rate,rate_bytes_per_s,iteration,nodes,blocks,payload_bytes,"
                      "wire_bytes,cum_blocks,cum_payload_bytes,cum_wire_bytes,held_s,transmit_s,"
                      "predicted_held_s,decode_s,render_s,shown_s,psnr_fovea,psnr_image,ssim_fovea,"
-                     "ssim_image,first_image_s,full_res_fovea_s,resend_requests,duplicates,"
-                     "thesis_blocks,thesis_transmit_s,thesis_render_s\n");
+                     "ssim_image,foveal_rmse,first_image_s,full_res_fovea_s,resend_requests,"
+                     "duplicates,thesis_blocks,thesis_transmit_s,thesis_render_s\n");
     for (const Run& r : runs) {
         size_t s = 0;
-        while (s < kSchemes.size() && kSchemes[s] != r.scheme) ++s;
+        while (s < std::size(kSchemes) && kSchemes[s] != r.scheme) ++s;
         for (const Row& x : r.rows) {
             std::string thesis = ",,";
             if (setting.thesis && s < setting.thesis->schemes.size() &&
@@ -359,12 +360,12 @@ void writeCsv(const std::string& path, const Setting& setting, const std::vector
             }
             fmt::print(file,
                        "{},{},{},{},{},{},{},{},{},{},{},{},{:.6f},{:.6f},{:.6f},{:.6f},{:.6f},"
-                       "{:.6f},{:.3f},{:.3f},{:.5f},{:.5f},{:.6f},{:.6f},{},{},{}\n",
+                       "{:.6f},{:.3f},{:.3f},{:.5f},{:.5f},{:.6f},{:.6f},{:.6f},{},{},{}\n",
                        setting.name, schemeName(r.scheme), r.rate, r.bytesPerSecond, x.iteration,
                        x.nodes, x.blocks, x.payload, x.wire, x.cumBlocks, x.cumPayload, x.cumWire,
                        x.held, x.transmit, x.predicted, x.decode, x.render, x.shown, x.psnrFovea,
-                       x.psnrImage, x.ssimFovea, x.ssimImage, r.firstImage, r.fullResolution,
-                       r.resends, r.duplicates, thesis);
+                       x.psnrImage, x.ssimFovea, x.ssimImage, x.fovealRmse, r.firstImage,
+                       r.fullResolution, r.resends, r.duplicates, thesis);
         }
     }
     std::fclose(file);
@@ -386,6 +387,7 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
     const Camera cam = makeCamera(view, layout.dims(), store.header().spacing);
     const PixelWindow window = projectBox(cam, shellBoxes(layout, setting.fovea).back());
     if (window.empty()) fail("{}: the fovea falls outside the image at this view", setting.name);
+    const FovealWeighting weighting = fovealWeightingFor(cam, setting.fovea, window);
     if (!args.frames.empty()) {
         std::filesystem::create_directories(args.frames);
         writePng(fmt::format("{}/{}-truth.png", args.frames, setting.name), truth);
@@ -393,7 +395,8 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
 
     std::vector<Run> runs;
     for (Scheme scheme : kSchemes) {
-        const Schedule schedule = makeSchedule(layout, setting.fovea, scheme);
+        // The server's own schedule (foveal-priority's from the store's node energies).
+        const Schedule schedule = makeSchedule(store, setting.fovea, scheme);
         for (const std::string& rate : rates) {
             Run run;
             run.scheme = scheme;
@@ -443,6 +446,7 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
                 x.psnrImage = psnr(image, truth);
                 x.ssimFovea = ssim(image, truth, window);
                 x.ssimImage = ssim(image, truth);
+                x.fovealRmse = fovealWeightedError(image, truth, weighting);
                 run.rows.push_back(x);
                 // The images are the same at every rate (the same nodes): the first rate's.
                 if (!args.frames.empty() && rate == rates.front())

@@ -127,9 +127,12 @@ ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epo
     // As the server puts off what is finer than a pixel (culling only leaves nodes out).
     deferSubPixel(schedule, layout(), client_.volumeMeta().spacing, pixelMm);
     r.all = keysOf(schedule);
+    // Foveal-priority's cuts depend on the store's node sizes and energies, which a viewer does
+    // not have: its nodes are known culled only when the whole epoch is done.
+    const bool cutsKnown = wanted.scheme != Scheme::FovealPriority;
     for (size_t i = 0; i < schedule.iterations.size(); ++i)
         for (const NodeKey& key : schedule.iterations[i])
-            r.iterationOf[key] = static_cast<int>(i + 1);
+            r.iterationOf[key] = cutsKnown ? static_cast<int>(i + 1) : kAtEpochEnd;
     // Region-based's first iteration is exactly the fovea at full resolution with its ancestors.
     const Schedule regions = makeSchedule(layout(), wanted.request, Scheme::RegionBased);
     if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
@@ -140,7 +143,9 @@ bool ViewSession::culled(const Request& r, const NodeKey& key) const {
     const auto& progress = client_.epochProgress();
     if (!progress || progress->epoch != r.epoch || client_.holds(key)) return false;
     const auto it = r.iterationOf.find(key);
-    return it != r.iterationOf.end() && it->second <= progress->iterationsDone();
+    if (it == r.iterationOf.end()) return false;
+    return it->second == kAtEpochEnd ? progress->complete()
+                                     : it->second <= progress->iterationsDone();
 }
 
 bool ViewSession::arrived(const Request& r, const NodeKey& key) const {

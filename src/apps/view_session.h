@@ -7,6 +7,7 @@
 #include "view.h"
 
 #include <chrono>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -99,6 +100,7 @@ private:
         FoveaRequest request;
         Scheme scheme = Scheme::RegionBased;
     };
+    static constexpr int kAtEpochEnd = std::numeric_limits<int>::max();
     // One fovea as sent, with the node sets whose arrival marks its milestones.
     struct Request {
         Wanted wanted;
@@ -108,7 +110,8 @@ private:
         uint64_t bytesAtStart = 0;
         std::vector<NodeKey> firstImage, fullResolution, all;
         // Each node's iteration in the schedule as the server makes it (deferral included), to
-        // tell a culled node from a late one; cleared once the request is done with.
+        // tell a culled node from a late one, or kAtEpochEnd where only the server knows the
+        // cuts; cleared once the request is done with.
         std::map<NodeKey, int> iterationOf;
         std::optional<double> firstImageMs, fullResolutionMs, completeMs;
         uint64_t bytes = 0; // received until complete

@@ -177,6 +177,7 @@ Server::Server(ServerOptions options)
             spare += layout.touchesVolume(layout.keyOf(i)) ? 0 : 1;
         spareSequences_.push_back(spare);
     }
+    for (const Store& store : stores_) gains_.emplace_back(store); // stores_ moves no more
     wire::Welcome welcome{wire::kProtocolVersion, options_.name, volumes_};
     std::string why;
     if (!wire::validate(wire::ControlMessage{wire::kProtocolVersion, 0, welcome}, &why))
@@ -369,7 +370,8 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.push_back(*set);
         s->foveas.back().transferFunction.clear(); // centre, size, scheme, pixel_mm are sent on
         s->fresh.clear();
-        Schedule schedule = makeSchedule(layout, set->request(), set->scheme);
+        // Foveal-priority orders by the store's node energies, each node decoded once.
+        Schedule schedule = makeSchedule(gains_[s->volume], set->request(), set->scheme);
         // What the viewer cannot see is left out, what is finer than its pixels goes last.
         const ScheduleShape shape =
             shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));

@@ -1,5 +1,6 @@
 #pragma once
 
+#include "foveal_priority.h"
 #include "pacing.h"
 #include "store.h"
 #include "wire.h"
@@ -89,6 +90,7 @@ private:
     // Before the context and sockets, so destroyed after them: payload frames point into the
     // mappings until the context has ended.
     std::vector<Store> stores_;
+    std::vector<NodeGainCache> gains_; // per store: node energies for foveal-priority
     std::vector<wire::VolumeMeta> volumes_;
     std::vector<uint64_t> spareSequences_; // per volume: its nodes no schedule holds
     zmq::context_t context_;
