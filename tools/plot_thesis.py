@@ -195,7 +195,9 @@ def markdown_tables(tables, out):
                             for rs in by_rate.values()]
                     blocks, kb = r["cum_blocks"], int(r["cum_payload_bytes"]) / 1e3
                 else:
-                    r = next(x for x in first if x["iteration"] == it)
+                    r = next((x for x in first if x["iteration"] == it), None)
+                    if r is None:  # schemes differ in their number of iterations
+                        continue
                     thesis_blocks = r["thesis_blocks"] or "-"
                     thesis = (f"{fmt_s(r['thesis_transmit_s'])}/{fmt_s(r['thesis_render_s'])}"
                               if r["thesis_blocks"] else "-")

@@ -30,6 +30,7 @@ int runServe(const ServeArgs& args) {
     }
     const uint64_t rate = transport::parseRate(args.rate);
     options.bytesPerSecond = rate;
+    options.precomputeGains = true; // a foveal-priority request never waits for them
     transport::Server server(std::move(options));
     fmt::print("control {}\ndata    {}\n", server.controlEndpoint(), server.dataEndpoint());
     fmt::print("rate    {}\n", rate == 0

@@ -39,6 +39,9 @@ StreamRun streamSchedule(const std::string& storePath, uint64_t bytesPerSecond,
     serverOptions.data = "tcp://127.0.0.1:*";
     serverOptions.bytesPerSecond = bytesPerSecond;
     serverOptions.name = "fovea-bench-thesis";
+    // As `fovea serve` does: a server's first foveal-priority request would otherwise wait for
+    // the node energies (~25 ms for the thesis fovea), which is not the schedule's cost.
+    serverOptions.precomputeGains = true;
     serverOptions.log = [](std::string_view) {};
     transport::Server server(serverOptions);
     server.start();

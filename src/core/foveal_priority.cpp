@@ -176,6 +176,14 @@ std::vector<NodeGain> NodeGainCache::gains(std::span<const NodeKey> nodes) {
     return out;
 }
 
+void NodeGainCache::computeAll() {
+    const Layout& layout = store_->layout();
+    std::vector<NodeKey> all;
+    for (int64_t i = 0; i < layout.nodeCount(); ++i)
+        if (layout.touchesVolume(layout.keyOf(i))) all.push_back(layout.keyOf(i));
+    gains(all);
+}
+
 std::vector<NodeGain> priorNodeGains(const Layout& layout, std::span<const NodeKey> nodes) {
     std::vector<NodeGain> gains;
     gains.reserve(nodes.size());

@@ -31,6 +31,9 @@ class NodeGainCache {
 public:
     explicit NodeGainCache(const Store& store);
     std::vector<NodeGain> gains(std::span<const NodeKey> nodes);
+    // Decodes every node not yet known (those touching the volume), so that no later request
+    // waits for its energies: a server does this at start (ch2: 2320 nodes, ~0.2 s).
+    void computeAll();
     const Store& store() const { return *store_; }
 
 private:

@@ -178,6 +178,8 @@ Server::Server(ServerOptions options)
         spareSequences_.push_back(spare);
     }
     for (const Store& store : stores_) gains_.emplace_back(store); // stores_ moves no more
+    if (options_.precomputeGains)
+        for (NodeGainCache& gains : gains_) gains.computeAll();
     wire::Welcome welcome{wire::kProtocolVersion, options_.name, volumes_};
     std::string why;
     if (!wire::validate(wire::ControlMessage{wire::kProtocolVersion, 0, welcome}, &why))

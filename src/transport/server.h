@@ -26,6 +26,9 @@ struct ServerOptions {
     std::string name = "fovea";
     // Messages queued per subscriber before PUB drops; large, since a drop costs a resend.
     int sendHighWaterMark = 1 << 20;
+    // Compute every store's node energies (foveal-priority's order) at start rather than at the
+    // first request for that scheme, which would otherwise wait for them (ch2: ~0.2 s once).
+    bool precomputeGains = false;
     // Where the one line about the first bad message (and other notices) goes; stderr if empty.
     std::function<void(std::string_view)> log;
 };
