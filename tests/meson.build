@@ -17,6 +17,7 @@ test_suites = {
   'store' : 'test_store.cpp',
   'foveation' : 'test_foveation.cpp',
   'schedule' : 'test_schedule.cpp',
+  'foveal_priority' : 'test_foveal_priority.cpp',
   'image' : 'test_image.cpp',
   'metrics' : 'test_metrics.cpp',
   'transfer_function' : 'test_transfer_function.cpp',
@@ -24,6 +25,7 @@ test_suites = {
   'render' : 'test_render.cpp',
   'shading' : 'test_shading.cpp',
   'node_cache' : 'test_node_cache.cpp',
+  'view_culling' : 'test_view_culling.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites
@@ -66,6 +68,12 @@ if benchmark_dep.found()
   benchmark('transport', bench_transport, env : test_env, timeout : 900)
 endif
 
+# Culling by transfer function (over loopback) and sub-pixel deferral on ch2: bytes saved and the final image's
+# PSNR per preset (a table and bench_culling.csv; no timing, so no Google Benchmark).
+bench_culling = executable('bench_culling', 'bench_culling.cpp', 'test_util.cpp',
+  dependencies : [transport_dep])
+benchmark('culling', bench_culling, env : test_env, timeout : 1800)
+
 # Our renderers beside VolPack (Debian libvolpack1-dev; a C library, static only): linked by this
 # benchmark alone, never by the product.
 volpack_dep = cxx.find_library('volpack', required : false, has_headers : ['volpack.h'])
@@ -73,4 +81,17 @@ if benchmark_dep.found() and volpack_dep.found()
   bench_render = executable('bench_render', 'bench_render.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep, volpack_dep])
   benchmark('render', bench_render, env : test_env, timeout : 1800)
+endif
+
+# Our lossy store beside zfp (Debian libzfp-dev): linked by this benchmark alone, never by the
+# product. Debian ships no zfp.pc, and its CMake package needs OpenMP for C, which meson's CMake
+# probe of a C++ project cannot satisfy: the library and header are found directly.
+zfp_dep = dependency('zfp', required : false, method : 'pkg-config')
+if not zfp_dep.found()
+  zfp_dep = cxx.find_library('zfp', required : false, has_headers : ['zfp.h'])
+endif
+if zfp_dep.found()
+  bench_lossy = executable('bench_lossy', 'bench_lossy.cpp', 'test_util.cpp',
+    dependencies : [core_dep, zfp_dep])
+  benchmark('lossy', bench_lossy, env : test_env, timeout : 1800)
 endif

@@ -78,6 +78,12 @@ std::vector<ControlMessage> sampleControls() {
     out.push_back(message(SnapshotDone{"lecture-1", 1, 0}, 6));
     out.push_back(message(Leave{"lecture-1"}, UINT32_MAX));
     out.push_back(message(ErrorReply{ErrorCode::VersionMismatch, "protocol 2 wanted, 1 spoken"}));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, 0.4238}, 4));
+    out.push_back(message(
+        SetFovea{"s", {1, 2, 3}, 9, Scheme::RegionBased, {}, TfUnits::Normalized, kMaxPixelMm}));
+    out.push_back(message(
+        SetFovea{"s", {100, 105, 75}, 50, Scheme::FovealPriority, {}, TfUnits::Normalized}, 7));
     return out;
 }
 
@@ -98,6 +104,10 @@ NodeEnvelope sampleEnvelope(int level = 3) {
     e.foveaCentre = {100, 105, 75};
     e.foveaSize = 50;
     e.scheme = Scheme::CoarseToFine;
+    e.epochFirstSequence = 5'000'000'000ull;
+    e.epochNodes = 618;
+    e.iterationLastSequence = 5'000'000'300ull;
+    e.pixelMm = 0.85;
     return e;
 }
 
@@ -118,12 +128,19 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     extremes.foveaCentre = {kMaxAxis - 1, kMaxAxis - 1, kMaxAxis - 1};
     extremes.foveaSize = kMaxAxis;
     extremes.stream = std::string(kMaxStringBytes, 'z');
+    extremes.epochFirstSequence = UINT64_MAX; // the last sequence there is, alone in its epoch
+    extremes.epochNodes = 1;
+    extremes.iterationLastSequence = UINT64_MAX;
+    extremes.pixelMm = kMaxPixelMm;
     out.push_back(extremes);
     NodeEnvelope zeros;
     zeros.stream = "s";
     zeros.key = NodeKey{kAverageLevel, 0, 0, 0};
     zeros.coefficientCount = 8;
     out.push_back(zeros);
+    NodeEnvelope ours = sampleEnvelope(1);
+    ours.scheme = Scheme::FovealPriority;
+    out.push_back(ours);
     return out;
 }
 
@@ -192,8 +209,9 @@ TEST(Wire, everyEnvelopeRoundTripsFieldForField) {
 }
 
 // Per message beside payloads of 0.1 to 10 KB; an envelope without a fovea is smaller still.
+// (The epoch's extent and pixel size add 32 bytes to what was 176.)
 TEST(Wire, aTypicalEnvelopeIsSmall) {
-    EXPECT_LE(encode(sampleEnvelope()).size(), 192u);
+    EXPECT_LE(encode(sampleEnvelope()).size(), 224u);
     NodeEnvelope noFovea = sampleEnvelope();
     noFovea.foveaCentre = {0, 0, 0};
     noFovea.foveaSize = 0;
@@ -336,6 +354,30 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) { e.scheme = static_cast<Scheme>(7); }).find("scheme 7"),
               std::string::npos);
+    // What an epoch holds must hold the node: its sequence inside, its iteration ending inside.
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.epochFirstSequence = e.sequence + 1;
+              }).find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.epochNodes = 1; }).find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.epochFirstSequence = UINT64_MAX - 1;
+                  e.epochNodes = 5;
+              }).find("outside its epoch"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.iterationLastSequence = e.sequence - 1;
+              }).find("iteration_last_sequence"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.iterationLastSequence = e.epochFirstSequence + e.epochNodes;
+              }).find("iteration_last_sequence"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.pixelMm = -0.5; }).find("pixel_mm"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.pixelMm = std::nan(""); }).find("pixel_mm"),
+              std::string::npos);
 }
 
 TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
@@ -392,7 +434,13 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(fovea([](SetFovea& f) { f.centre[2] = kMaxAxis; }), "SetFovea.centre");
     has(fovea([](SetFovea& f) { f.size = 0; }), "SetFovea.size: 0");
     has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(7); }), "SetFovea.scheme: 7");
+    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(4); }), "SetFovea.scheme: 4");
+    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(0); }), "SetFovea.scheme: 0");
     has(fovea([](SetFovea& f) { f.tfUnits = static_cast<TfUnits>(0); }), "SetFovea.tf_units");
+    has(fovea([](SetFovea& f) { f.pixelMm = -1; }), "SetFovea.pixel_mm: -1");
+    has(fovea([](SetFovea& f) { f.pixelMm = std::nan(""); }), "SetFovea.pixel_mm");
+    has(fovea([](SetFovea& f) { f.pixelMm = HUGE_VAL; }), "SetFovea.pixel_mm");
+    has(fovea([](SetFovea& f) { f.pixelMm = 2 * kMaxPixelMm; }), "SetFovea.pixel_mm");
     has(fovea([](SetFovea& f) {
             f.transferFunction = {{0, 0, 0, 0, std::nanf("")}};
         }),
@@ -477,16 +525,33 @@ TEST(WireCorpus, seedsDecodeAsTheirNamesSay) {
     if (std::getenv("FOVEA_WRITE_WIRE_CORPUS")) {
         std::filesystem::create_directories(dir);
         std::map<std::string, std::vector<uint8_t>> seeds;
-        const char* names[] = {"hello",  "welcome",      "join_create",   "join",
-                               "joined", "set_fovea_tf", "set_fovea",     "fovea_accepted",
-                               "resend", "snapshot",     "snapshot_done", "snapshot_empty",
-                               "leave",  "error"};
+        // One name per sampleControls() entry, in its order.
+        const std::vector<std::string> names = {"hello",
+                                                "welcome",
+                                                "join_create",
+                                                "join",
+                                                "joined",
+                                                "set_fovea_tf",
+                                                "set_fovea",
+                                                "fovea_accepted",
+                                                "resend",
+                                                "resend_own_topic",
+                                                "snapshot",
+                                                "snapshot_own_topic",
+                                                "snapshot_done",
+                                                "snapshot_empty",
+                                                "leave",
+                                                "error",
+                                                "set_fovea_pixel",
+                                                "set_fovea_pixel_max",
+                                                "set_fovea_foveal_priority"};
         const auto controls = sampleControls();
-        for (size_t i = 0; i < controls.size(); ++i)
-            seeds[std::string("ok_") + names[i]] = encode(controls[i]);
+        ASSERT_EQ(names.size(), controls.size());
+        for (size_t i = 0; i < controls.size(); ++i) seeds["ok_" + names[i]] = encode(controls[i]);
         seeds["ok_envelope_detail"] = encode(sampleEnvelope());
         seeds["ok_envelope_average"] = encode(sampleEnvelope(kAverageLevel));
         seeds["ok_envelope_extremes"] = encode(sampleEnvelopes()[3]);
+        seeds["ok_envelope_foveal_priority"] = encode(sampleEnvelopes()[5]);
         std::vector<uint8_t> cut = encode(controls[1]);
         cut.resize(cut.size() / 2);
         seeds["bad_truncated_welcome"] = cut;

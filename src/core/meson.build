@@ -25,6 +25,7 @@ core_sources = files(
   # foveation
   'foveation.cpp',
   'schedule.cpp',
+  'foveal_priority.cpp',
   'store_summary.cpp',
   # rendering
   'image.cpp',
@@ -38,6 +39,7 @@ core_sources = files(
   'shear_warp.cpp',
   'progressive.cpp',
   'foveated_render.cpp',
+  'view_culling.cpp',
 )
 
 core_deps = [zlib_dep, zstd_dep, xxhash_dep, fmt_dep, json_dep, png_dep, threads_dep]

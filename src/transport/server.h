@@ -1,5 +1,6 @@
 #pragma once
 
+#include "foveal_priority.h"
 #include "pacing.h"
 #include "store.h"
 #include "wire.h"
@@ -25,6 +26,9 @@ struct ServerOptions {
     std::string name = "fovea";
     // Messages queued per subscriber before PUB drops; large, since a drop costs a resend.
     int sendHighWaterMark = 1 << 20;
+    // Compute every store's node energies (foveal-priority's order) at start rather than at the
+    // first request for that scheme, which would otherwise wait for them (ch2: ~0.2 s once).
+    bool precomputeGains = false;
     // Where the one line about the first bad message (and other notices) goes; stderr if empty.
     std::function<void(std::string_view)> log;
 };
@@ -42,6 +46,8 @@ struct ServerStats {
     uint64_t nodesResent = 0;     // republished by Resend or Snapshot
     uint64_t bytesPublished = 0;  // payload bytes of both
     uint64_t streams = 0;
+    uint64_t nodesCulled = 0;   // left out of schedules as transparent (SetFovea's function)
+    uint64_t nodesDeferred = 0; // put last as finer than a pixel (SetFovea.pixel_mm)
 };
 
 // The streaming server (DESIGN.md, Streaming): stores memory-mapped, a ROUTER for control and a
@@ -87,7 +93,9 @@ private:
     // Before the context and sockets, so destroyed after them: payload frames point into the
     // mappings until the context has ended.
     std::vector<Store> stores_;
+    std::vector<NodeGainCache> gains_; // per store: node energies for foveal-priority
     std::vector<wire::VolumeMeta> volumes_;
+    std::vector<uint64_t> spareSequences_; // per volume: its nodes no schedule holds
     zmq::context_t context_;
     zmq::socket_t control_, data_;
     std::string controlEndpoint_, dataEndpoint_;
@@ -101,7 +109,7 @@ private:
     std::thread thread_;
     struct AtomicStats {
         std::atomic<uint64_t> controlMessages{0}, badMessages{0}, errorsSent{0}, nodesPublished{0},
-            nodesResent{0}, bytesPublished{0}, streams{0};
+            nodesResent{0}, bytesPublished{0}, streams{0}, nodesCulled{0}, nodesDeferred{0};
     } stats_;
 };
 
