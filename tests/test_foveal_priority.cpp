@@ -172,18 +172,6 @@ double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank
     return e;
 }
 
-int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
-                       const std::vector<NodeKey>& wanted) {
-    std::set<NodeKey> left(wanted.begin(), wanted.end());
-    int64_t bytes = 0;
-    for (const NodeKey& key : flatten(schedule)) {
-        if (left.empty()) break;
-        bytes += store.entry(key).size;
-        left.erase(key);
-    }
-    return bytes;
-}
-
 } // namespace
 
 TEST(FovealPriority, coversExactlyTheFoveatedSetParentsFirstPreviewFirst) {

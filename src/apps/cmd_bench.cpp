@@ -39,25 +39,6 @@ struct CurvePoint {
     double fovealRmse = 0;
 };
 
-// Bytes sent when the last of `milestone` has been (all of the schedule's bytes if never).
-int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
-                       const std::vector<NodeKey>& milestone) {
-    std::vector<bool> wanted(static_cast<size_t>(store.layout().nodeCount()), false);
-    int64_t left = 0;
-    for (const NodeKey& key : milestone) {
-        wanted[static_cast<size_t>(store.layout().indexOf(key))] = true;
-        ++left;
-    }
-    int64_t bytes = 0;
-    for (const auto& it : schedule.iterations)
-        for (const NodeKey& key : it) {
-            if (left == 0) return bytes;
-            bytes += store.entry(key).size;
-            if (wanted[static_cast<size_t>(store.layout().indexOf(key))]) --left;
-        }
-    return bytes;
-}
-
 // The error a step curve shows at `bytes`: that of its last point at or below them (the
 // blank image's before its first).
 double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank) {

@@ -176,6 +176,28 @@ std::vector<NodeGain> NodeGainCache::gains(std::span<const NodeKey> nodes) {
     return out;
 }
 
+int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
+                       std::span<const NodeKey> milestone) {
+    const Layout& layout = store.layout();
+    std::vector<uint8_t> wanted(static_cast<size_t>(layout.nodeCount()), 0);
+    size_t left = 0;
+    for (const NodeKey& key : milestone) {
+        uint8_t& w = wanted[static_cast<size_t>(layout.indexOf(key))];
+        left += w ? 0 : 1;
+        w = 1;
+    }
+    int64_t bytes = 0;
+    for (const auto& iteration : schedule.iterations)
+        for (const NodeKey& key : iteration) {
+            if (left == 0) return bytes;
+            bytes += store.entry(key).size;
+            uint8_t& w = wanted[static_cast<size_t>(layout.indexOf(key))];
+            left -= w;
+            w = 0;
+        }
+    return bytes;
+}
+
 void NodeGainCache::computeAll() {
     const Layout& layout = store_->layout();
     std::vector<NodeKey> all;

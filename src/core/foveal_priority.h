@@ -75,6 +75,11 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
                                 std::span<const NodeGain> gains,
                                 const ScheduleOptions& options = {});
 
+// Payload bytes `schedule` sends until every node of `milestone` is held (all its bytes if it
+// never is): bytes to the first image, to the full-resolution fovea, on a paced link the time.
+int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
+                       std::span<const NodeKey> milestone);
+
 // Any scheme over a store: foveal-priority from the store's own coefficients and sizes, the
 // thesis's schemes as the layout-only makeSchedule gives them.
 Schedule makeSchedule(const Store& store, const FoveaRequest& request, Scheme scheme,
