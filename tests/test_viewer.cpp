@@ -25,6 +25,17 @@ using fovea::testing::TempDir;
 
 namespace {
 
+// A started server of one store on loopback tcp, wildcard ports, its notices silenced.
+std::unique_ptr<transport::Server> serveOnLoopback(const std::string& store) {
+    transport::ServerOptions o;
+    o.stores = {store};
+    o.control = o.data = "tcp://127.0.0.1:*";
+    o.log = [](std::string_view) {};
+    auto server = std::make_unique<transport::Server>(std::move(o));
+    server->start();
+    return server;
+}
+
 struct Fixture {
     TempDir dir;
     std::string store = dir.file("v.fvs");
@@ -32,12 +43,7 @@ struct Fixture {
     Fixture() {
         MemorySource source(fovea::testing::seededVolume({40, 36, 30}, VoxelType::U8, 11));
         prepareStore(source, store, PrepOptions{});
-        transport::ServerOptions o;
-        o.stores = {store};
-        o.control = o.data = "tcp://127.0.0.1:*";
-        o.log = [](std::string_view) {};
-        server = std::make_unique<transport::Server>(std::move(o));
-        server->start();
+        server = serveOnLoopback(store);
     }
     ViewSessionOptions session(const std::string& stream) const {
         ViewSessionOptions o;
@@ -253,12 +259,7 @@ struct Ch2Fixture {
         const auto mri = fovea::testing::mriPath("ch2.nii.gz");
         if (!mri) return;
         prepareStore(*openVolume(*mri), store, PrepOptions{});
-        transport::ServerOptions o;
-        o.stores = {store};
-        o.control = o.data = "tcp://127.0.0.1:*";
-        o.log = [](std::string_view) {};
-        server = std::make_unique<transport::Server>(std::move(o));
-        server->start();
+        server = serveOnLoopback(store);
     }
     ViewSessionOptions session(const std::string& stream, const std::string& tf) const {
         ViewSessionOptions o;
