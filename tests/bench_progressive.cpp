@@ -11,7 +11,6 @@
 #include "test_util.h"
 
 #include <benchmark/benchmark.h>
-
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -53,7 +52,7 @@ const FoveaRequest kFovea{{100, 105, 75}, 50};
 // Fastest time of each iteration over the benchmark's runs, for the summary.
 std::map<std::string, std::vector<double>> g_best;
 
-void progressive(benchmark::State& state, Scheme scheme, const char* preset) {
+void progressive(benchmark::State& state, Scheme scheme, const char* preset, int threads = 1) {
     Setup* s = setup();
     if (!s->store) {
         state.SkipWithError("ch2.nii.gz not installed (Debian package mricron-data)");
@@ -62,11 +61,14 @@ void progressive(benchmark::State& state, Scheme scheme, const char* preset) {
     const Store& store = *s->store;
     const Schedule schedule = makeSchedule(store.layout(), kFovea, scheme);
     const TransferFunction tf = transferFunctionPreset(preset);
-    const std::string key = std::string(schemeName(scheme)) + " " + preset;
+    const std::string key = std::string(schemeName(scheme)) + " " + preset +
+                            (threads > 1 ? " threads:" + std::to_string(threads) : "");
     auto& best = g_best[key];
     best.assign(schedule.iterations.size(), 1e9);
     // One renderer for the whole run, as a viewer keeps one: its images are reused.
-    ProgressiveRenderer renderer(tf, benchView());
+    RenderOptions options;
+    options.threads = threads;
+    ProgressiveRenderer renderer(tf, benchView(), options);
     for (auto _ : state) {
         // The nodes are decoded outside the timed part: this measures the renderer.
         state.PauseTiming();
@@ -76,7 +78,8 @@ void progressive(benchmark::State& state, Scheme scheme, const char* preset) {
         state.ResumeTiming();
         for (size_t i = 0; i < schedule.iterations.size(); ++i) {
             state.PauseTiming();
-            for (const NodeKey& k : schedule.iterations[i]) cache.insertFromStore(store, k, &volume);
+            for (const NodeKey& k : schedule.iterations[i])
+                cache.insertFromStore(store, k, &volume);
             state.ResumeTiming();
             const auto t0 = std::chrono::steady_clock::now();
             benchmark::DoNotOptimize(renderer.update(volume).pixels().data());
@@ -110,9 +113,9 @@ void wholeStore(benchmark::State& state, const char* preset) {
         const ShearWarp frame(volume, tf, benchView());
         frame.renderAll(intermediate);
         frame.warp(intermediate, out);
-        bestMs = std::min(bestMs, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
-                                          .count() *
-                                      1e3);
+        bestMs = std::min(
+            bestMs,
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() * 1e3);
     }
     g_best[std::string("full resolution ") + preset] = {bestMs};
     state.counters["ms"] = bestMs;
@@ -122,6 +125,13 @@ BENCHMARK_CAPTURE(progressive, regionBasedSkin, Scheme::RegionBased, "mri-skin")
     ->Unit(benchmark::kMillisecond)
     ->Iterations(5);
 BENCHMARK_CAPTURE(progressive, coarseToFineSkin, Scheme::CoarseToFine, "mri-skin")
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
+// The same on two threads (rays in interleaved bands of rows, as a full frame).
+BENCHMARK_CAPTURE(progressive, regionBasedSkinThreads2, Scheme::RegionBased, "mri-skin", 2)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
+BENCHMARK_CAPTURE(progressive, coarseToFineSkinThreads2, Scheme::CoarseToFine, "mri-skin", 2)
     ->Unit(benchmark::kMillisecond)
     ->Iterations(5);
 BENCHMARK_CAPTURE(wholeStore, skin, "mri-skin")->Unit(benchmark::kMillisecond)->Iterations(5);
