@@ -82,12 +82,13 @@ TEST(Cli, prepInfoPlanExportValidateOnAPhantom) {
     run = runFovea("plan --json " + store + " --fovea 20,20,20 --fovea-size 10");
     ASSERT_EQ(run.status, 0) << run.out;
     const auto plan = nlohmann::json::parse(run.out);
-    ASSERT_EQ(plan["schemes"].size(), 3u);
+    ASSERT_EQ(plan["schemes"].size(), std::size(fovea::kSchemes));
     // Every scheme sends the same blocks in all.
-    for (int s = 1; s < 3; ++s)
+    for (size_t s = 1; s < std::size(fovea::kSchemes); ++s)
         EXPECT_EQ(plan["schemes"][0]["iterations"].back()["cumulative_blocks"],
                   plan["schemes"][s]["iterations"].back()["cumulative_blocks"]);
     EXPECT_EQ(plan["schemes"][2]["scheme"], "foveal-priority");
+    EXPECT_EQ(plan["schemes"][3]["scheme"], "fovea-first");
 
     run = runFovea("export " + store + " " + dir.file("back.nii"));
     EXPECT_EQ(run.status, 0) << run.out;
@@ -232,8 +233,8 @@ TEST(Cli, benchThesisMeasuresEveryIterationOfEverySchemeOverAPacedLink) {
     }
     ASSERT_EQ(byScheme.size(), std::size(fovea::kSchemes));
     for (const auto& [scheme, its] : byScheme) {
-        // The thesis's schemes make L = 2 iterations; foveal-priority at least a preview and more.
-        if (scheme == "foveal-priority")
+        // The thesis's schemes make L = 2 iterations; ours at least a preview and more.
+        if (scheme == "foveal-priority" || scheme == "fovea-first")
             ASSERT_GE(its.size(), 2u) << scheme;
         else
             ASSERT_EQ(its.size(), 2u) << scheme;
@@ -265,11 +266,11 @@ TEST(Cli, benchThesisMeasuresEveryIterationOfEverySchemeOverAPacedLink) {
     }
     const auto& rb = byScheme.at("region-based");
     const auto& ctf = byScheme.at("coarse-to-fine");
-    const auto& fp = byScheme.at("foveal-priority");
     // Every scheme sends the same node set.
-    EXPECT_EQ(rb.back().at("cum_blocks"), ctf.back().at("cum_blocks"));
-    EXPECT_EQ(rb.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes"));
-    EXPECT_EQ(fp.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes"));
+    for (const auto& [scheme, its] : byScheme) {
+        EXPECT_EQ(its.back().at("cum_blocks"), ctf.back().at("cum_blocks")) << scheme;
+        EXPECT_EQ(its.back().at("cum_payload_bytes"), ctf.back().at("cum_payload_bytes")) << scheme;
+    }
     // The thesis's trade-off: region-based has the fovea at full resolution first,
     // coarse-to-fine a first image sooner.
     EXPECT_LT(std::stod(rb.back().at("full_res_fovea_s")),

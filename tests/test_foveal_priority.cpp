@@ -1,10 +1,11 @@
-// The foveal-priority schedule: its shape (exactly W_f, parents first, the preview first,
-// deterministic), its energies (the squared voxel error a level removes), and on the MRI head
-// halved to 91x109x91 (the thesis's setting at half scale) issue 5 item 3's goals: (a) its
-// foveal-weighted error lies at or under both thesis schemes' at every byte count where any of
-// the three step curves (one image per iteration) steps, and is reported node by node; (b) its
-// first image comes within 10% of coarse-to-fine's bytes; its full-resolution fovea against
-// region-based's is measured (it conflicts with (a) on this data, docs/foveation.md).
+// Our schedules, foveal-priority and fovea-first: their shape (exactly W_f, parents first, the
+// preview first, deterministic), the energies they order by (the squared voxel error a level
+// removes), and on the MRI head halved to 91x109x91 (the thesis's setting at half scale) issue 5
+// item 3's goals. (a) The foveal-weighted error at or under both thesis schemes' at every byte
+// count where any step curve (one image per iteration) steps, reported node by node; (b) the
+// first image within 10% of coarse-to-fine's bytes; (c) the full-resolution fovea within 10% of
+// region-based's. (a) and (c) conflict on this data (docs/foveation.md): foveal-priority meets
+// (a) and (b), fovea-first (b), (c) and (a) against region-based; each measures the other goal.
 #include "foveal_priority.h"
 #include "foveated_render.h"
 #include "metrics.h"
@@ -22,6 +23,7 @@
 #include <cmath>
 #include <fmt/core.h>
 #include <gtest/gtest.h>
+#include <limits>
 #include <map>
 #include <memory>
 #include <random>
@@ -40,7 +42,7 @@ std::vector<NodeKey> flatten(const Schedule& schedule) {
 
 void expectShape(const Layout& layout, const FoveaRequest& request, const Schedule& schedule,
                  const ScheduleOptions& options) {
-    EXPECT_EQ(schedule.scheme, Scheme::FovealPriority);
+    EXPECT_TRUE(ordersByGain(schedule.scheme));
     const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
     const std::vector<NodeKey> order = flatten(schedule);
     EXPECT_EQ(std::set<NodeKey>(order.begin(), order.end()),
@@ -165,6 +167,53 @@ std::vector<CurvePoint> curveOf(const Setting& s, const Schedule& schedule, bool
     return curve;
 }
 
+double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank);
+
+// Where one step curve lies above another, at every byte count where any of `curves` steps.
+struct Dominance {
+    int above = 0;
+    // Steps above where the other curve is no better than the complete W_f's image: the one
+    // way we allow to be beaten is by a partial image better than the complete set's, whose
+    // lead the nodes still to come take away (error is not monotone in the nodes held;
+    // mri-skin shows it).
+    int unexplained = 0;
+    int steps = 0;
+    double worst = 0;
+    int64_t worstAt = 0;
+};
+
+// (Steps up to `until` bytes.)
+Dominance dominance(const std::vector<std::vector<CurvePoint>>& curves, size_t ours, size_t other,
+                    double blank, int64_t until = std::numeric_limits<int64_t>::max()) {
+    std::vector<int64_t> steps;
+    for (const auto& c : curves)
+        for (const CurvePoint& p : c) steps.push_back(p.bytes);
+    std::sort(steps.begin(), steps.end());
+    steps.erase(std::unique(steps.begin(), steps.end()), steps.end());
+    const double complete = curves[ours].back().error; // W_f's image, the same for all
+    Dominance d;
+    d.steps = static_cast<int>(steps.size());
+    steps.erase(std::upper_bound(steps.begin(), steps.end(), until), steps.end());
+    for (const int64_t b : steps) {
+        const double theirs = errorAt(curves[other], b, blank);
+        const double excess = errorAt(curves[ours], b, blank) - theirs;
+        if (excess > 0) ++d.above;
+        if (excess > 0 && theirs >= complete) ++d.unexplained;
+        if (excess > d.worst) {
+            d.worst = excess;
+            d.worstAt = b;
+        }
+    }
+    return d;
+}
+
+std::string describe(const Dominance& d, const std::string& setting, Scheme ours, Scheme other) {
+    return fmt::format("{}: {} above {} at {} of {} steps (most by {:.6f} at {} bytes), {} of "
+                       "them where {} is no better than the complete set",
+                       setting, schemeName(ours), schemeName(other), d.above, d.steps, d.worst,
+                       d.worstAt, d.unexplained, schemeName(other));
+}
+
 double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank) {
     double e = blank;
     for (const CurvePoint& p : curve)
@@ -184,14 +233,15 @@ TEST(FovealPriority, coversExactlyTheFoveatedSetParentsFirstPreviewFirst) {
             for (int a = 0; a < 3; ++a)
                 request.centre[a] = std::uniform_int_distribution<int64_t>(0, dims[a] - 1)(rng);
             request.size = std::uniform_int_distribution<int64_t>(1, 300)(rng);
-            for (const bool skip : {false, true}) {
-                const ScheduleOptions options{skip};
-                const Schedule s = makeSchedule(layout, request, Scheme::FovealPriority, options);
-                expectShape(layout, request, s, options);
-                EXPECT_EQ(flatten(s),
-                          flatten(makeSchedule(layout, request, Scheme::FovealPriority, options)))
-                    << "not deterministic";
-            }
+            for (const bool skip : {false, true})
+                for (const Scheme scheme : {Scheme::FovealPriority, Scheme::FoveaFirst}) {
+                    const ScheduleOptions options{skip};
+                    const Schedule s = makeSchedule(layout, request, scheme, options);
+                    EXPECT_EQ(s.scheme, scheme);
+                    expectShape(layout, request, s, options);
+                    EXPECT_EQ(flatten(s), flatten(makeSchedule(layout, request, scheme, options)))
+                        << "not deterministic";
+                }
         }
     }
 }
@@ -205,10 +255,30 @@ TEST(FovealPriority, theStoresOrderHasTheSameShapeAndIsDeterministic) {
     NodeGainCache cache(store); // filled request by request, as a server's
     for (const FoveaRequest request : {FoveaRequest{{35, 45, 25}, 20}, FoveaRequest{{0, 89, 49}, 5},
                                        FoveaRequest{{69, 0, 10}, 200}}) {
-        const Schedule s = makeSchedule(store, request, Scheme::FovealPriority);
-        expectShape(store.layout(), request, s, {});
-        EXPECT_EQ(flatten(s), flatten(makeSchedule(store, request, Scheme::FovealPriority)));
-        EXPECT_EQ(flatten(s), flatten(makeSchedule(cache, request, Scheme::FovealPriority)));
+        for (const Scheme scheme : {Scheme::FovealPriority, Scheme::FoveaFirst}) {
+            const Schedule s = makeSchedule(store, request, scheme);
+            expectShape(store.layout(), request, s, {});
+            EXPECT_EQ(flatten(s), flatten(makeSchedule(store, request, scheme)));
+            EXPECT_EQ(flatten(s), flatten(makeSchedule(cache, request, scheme)));
+        }
+        // Fovea-first holds the full-resolution fovea within 10% more bytes than region-based
+        // (each node counting at least one byte), or right after the preview where the preview
+        // alone is more than that.
+        const std::vector<NodeKey> fullFovea =
+            makeSchedule(store, request, Scheme::RegionBased).iterations.front();
+        const Schedule first = makeSchedule(store, request, Scheme::FoveaFirst);
+        const int64_t preview = bytesUntilHeld(store, first, first.iterations.front());
+        int64_t rest = 0, fovea = 0;
+        for (const NodeKey& key : fullFovea) {
+            fovea += store.entry(key).size;
+            if (key.level != kAverageLevel) rest += store.entry(key).size;
+        }
+        EXPECT_LE(
+            bytesUntilHeld(store, first, fullFovea),
+            std::max<double>((1 + kFoveaFirstSlack) * fovea + static_cast<double>(fullFovea.size()),
+                             preview + rest))
+            << "fovea (" << request.centre[0] << "," << request.centre[1] << ","
+            << request.centre[2] << ") size " << request.size;
         // A store's thesis schemes are the layout's.
         EXPECT_EQ(flatten(makeSchedule(store, request, Scheme::CoarseToFine)),
                   flatten(makeSchedule(store.layout(), request, Scheme::CoarseToFine)));
@@ -292,42 +362,64 @@ TEST(FovealPriority, halfHeadCurveLiesUnderBothThesisSchemesAndTheFirstImageCome
                 const std::vector<std::vector<CurvePoint>> curves = {curveOf(s, region, perNode),
                                                                      curveOf(s, coarse, perNode),
                                                                      curveOf(s, ours, perNode)};
-                std::vector<int64_t> steps;
-                for (const auto& c : curves)
-                    for (const CurvePoint& p : c) steps.push_back(p.bytes);
-                std::sort(steps.begin(), steps.end());
-                steps.erase(std::unique(steps.begin(), steps.end()), steps.end());
-                const double complete = curves[2].back().error; // W_f's image, the same for all
                 for (size_t other = 0; other < 2; ++other) {
-                    int above = 0, unexplained = 0;
-                    double worst = 0;
-                    int64_t worstAt = 0;
-                    for (const int64_t b : steps) {
-                        const double theirs = errorAt(curves[other], b, s.blankError);
-                        const double excess = errorAt(curves[2], b, s.blankError) - theirs;
-                        if (excess > 0) ++above;
-                        // The one way we allow to be beaten: by a partial image better than the
-                        // complete W_f's, whose lead the nodes still to come take away (error is
-                        // not monotone in the nodes held; mri-skin shows it).
-                        if (excess > 0 && theirs >= complete) ++unexplained;
-                        if (excess > worst) {
-                            worst = excess;
-                            worstAt = b;
-                        }
-                    }
-                    const std::string what = fmt::format(
-                        "{} yaw {} pitch {}, per {}: above {} at {} of {} steps (most by {:.6f} "
-                        "at {} bytes), {} of them where {} is no better than the complete set",
-                        preset, yaw, pitch, perNode ? "node" : "iteration",
-                        schemeName(kSchemes[other]), above, steps.size(), worst, worstAt,
-                        unexplained, schemeName(kSchemes[other]));
+                    const Dominance d = dominance(curves, 2, other, s.blankError);
+                    const std::string what = describe(
+                        d,
+                        fmt::format("{} yaw {} pitch {}, per {}", preset, yaw, pitch,
+                                    perNode ? "node" : "iteration"),
+                        Scheme::FovealPriority, other ? Scheme::CoarseToFine : Scheme::RegionBased);
                     fmt::print("{}\n", what);
                     if (!perNode) {
-                        EXPECT_EQ(unexplained, 0) << what;
+                        EXPECT_EQ(d.unexplained, 0) << what;
                     }
                 }
                 // All three end on the same node set, hence the same image.
                 EXPECT_DOUBLE_EQ(curves[2].back().error, curves[0].back().error);
                 EXPECT_DOUBLE_EQ(curves[2].back().error, curves[1].back().error);
             }
+}
+
+TEST(FoveaFirst,
+     halfHeadFoveaWithinTenPercentOfRegionBasedFirstImageSoonUnderRegionBasedUntilThen) {
+    const HalfHead* head = halfHead();
+    if (!head) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    const Store store = Store::open(head->path);
+    const Schedule region = makeSchedule(store, head->fovea, Scheme::RegionBased);
+    const Schedule coarse = makeSchedule(store, head->fovea, Scheme::CoarseToFine);
+    const Schedule ours = makeSchedule(store, head->fovea, Scheme::FoveaFirst);
+    expectShape(store.layout(), head->fovea, ours, {});
+    // (b) and (c) in bytes, which on a paced link are time.
+    const std::vector<NodeKey>& fullFovea = region.iterations.front();
+    const int64_t firstOurs = bytesUntilHeld(store, ours, ours.iterations.front());
+    const int64_t firstCoarse = bytesUntilHeld(store, coarse, coarse.iterations.front());
+    const int64_t fullOurs = bytesUntilHeld(store, ours, fullFovea);
+    const int64_t fullRegion = bytesUntilHeld(store, region, fullFovea);
+    EXPECT_LE(firstOurs, 1.1 * firstCoarse) << firstOurs << " against " << firstCoarse;
+    EXPECT_LE(fullOurs, 1.1 * fullRegion) << fullOurs << " against " << fullRegion;
+    // Before the fovea completes something besides it went: a preview and what fits the slack.
+    EXPECT_GT(fullOurs, fullRegion);
+    fmt::print("first image: ours {} B, coarse-to-fine {} B; full-resolution fovea: ours {} B, "
+               "region-based {} B\n",
+               firstOurs, firstCoarse, fullOurs, fullRegion);
+
+    // (a) against region-based asserted per iteration while the fovea comes in (a preview where
+    // region-based shows nothing, then as much and more); after it, and against coarse-to-fine
+    // throughout, measured: the conflict (docs/foveation.md).
+    for (const char* preset : {"mri-grey", "mri-skin", "mri-brain"})
+        for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, std::pair{30.0, 20.0}}) {
+            const Setting s = makeSetting(store, head->fovea, preset, yaw, pitch);
+            const std::vector<std::vector<CurvePoint>> curves = {
+                curveOf(s, region, false), curveOf(s, coarse, false), curveOf(s, ours, false)};
+            const std::string setting = fmt::format("{} yaw {} pitch {}", preset, yaw, pitch);
+            const Dominance whileFovea = dominance(curves, 2, 0, s.blankError, fullOurs);
+            EXPECT_EQ(whileFovea.above, 0) << describe(whileFovea, setting + ", until the fovea",
+                                                       Scheme::FoveaFirst, Scheme::RegionBased);
+            fmt::print("{}\n{}\n",
+                       describe(dominance(curves, 2, 0, s.blankError), setting, Scheme::FoveaFirst,
+                                Scheme::RegionBased),
+                       describe(dominance(curves, 2, 1, s.blankError), setting, Scheme::FoveaFirst,
+                                Scheme::CoarseToFine));
+            EXPECT_DOUBLE_EQ(curves[2].back().error, curves[0].back().error);
+        }
 }

@@ -125,16 +125,18 @@ TEST(Schedule, foveaLargerThanTheVolumeSchedulesEveryNodeThatTouchesIt) {
 TEST(Schedule, namesRoundTrip) {
     for (Scheme s : kSchemes) EXPECT_EQ(schemeFromName(schemeName(s)), s);
     EXPECT_EQ(schemeName(Scheme::FovealPriority), "foveal-priority");
+    EXPECT_EQ(schemeName(Scheme::FoveaFirst), "fovea-first");
+    EXPECT_EQ(schemeChoices(), "region-based, coarse-to-fine, foveal-priority or fovea-first");
     EXPECT_FALSE(schemeFromName("fastest"));
 }
 
-TEST(Schedule, nextSchemeCyclesThroughAllThree) {
+TEST(Schedule, nextSchemeCyclesThroughAllOfThem) {
     std::set<Scheme> seen;
     Scheme s = Scheme::RegionBased;
-    for (int i = 0; i < 3; ++i) {
+    for (size_t i = 0; i < std::size(kSchemes); ++i) {
         seen.insert(s);
         s = nextScheme(s);
     }
     EXPECT_EQ(s, Scheme::RegionBased);
-    EXPECT_EQ(seen.size(), 3u);
+    EXPECT_EQ(seen.size(), std::size(kSchemes));
 }

@@ -141,6 +141,9 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     NodeEnvelope ours = sampleEnvelope(1);
     ours.scheme = Scheme::FovealPriority;
     out.push_back(ours);
+    NodeEnvelope first = sampleEnvelope(2);
+    first.scheme = Scheme::FoveaFirst;
+    out.push_back(first);
     return out;
 }
 
@@ -434,7 +437,7 @@ TEST(Wire, outOfRangeControlFieldsAreRefusedWithAReason) {
     has(fovea([](SetFovea& f) { f.centre[2] = kMaxAxis; }), "SetFovea.centre");
     has(fovea([](SetFovea& f) { f.size = 0; }), "SetFovea.size: 0");
     has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(7); }), "SetFovea.scheme: 7");
-    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(4); }), "SetFovea.scheme: 4");
+    has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(5); }), "SetFovea.scheme: 5");
     has(fovea([](SetFovea& f) { f.scheme = static_cast<Scheme>(0); }), "SetFovea.scheme: 0");
     has(fovea([](SetFovea& f) { f.tfUnits = static_cast<TfUnits>(0); }), "SetFovea.tf_units");
     has(fovea([](SetFovea& f) { f.pixelMm = -1; }), "SetFovea.pixel_mm: -1");

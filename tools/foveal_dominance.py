@@ -1,18 +1,18 @@
 #!/usr/bin/python3
-"""Does foveal-priority's curve lie under both thesis schemes? From `fovea bench thesis` CSVs.
+"""Do our schemes' curves lie under both thesis schemes? From `fovea bench thesis` CSVs.
 
 Usage: foveal_dominance.py CSV [CSV ...]   (docs/results/thesis-NAME.csv)
 
 For each volume (one rate: the images do not depend on it), each scheme's foveal-weighted error
 (`foveal_rmse`, against the ray-cast truth) is a step curve over cumulative payload bytes: the
 error of the last image whose bytes are at most b; before a scheme's first image it has none,
-which counts as worse than any image. At every byte count where any curve steps, foveal-priority
-is compared with each thesis scheme. Prints a Markdown table.
+which counts as worse than any image. At every byte count where any curve steps, each of ours
+(foveal-priority, fovea-first) is compared with each thesis scheme. Prints a Markdown table.
 """
 import csv
 import sys
 
-OURS = "foveal-priority"
+OURS = ("foveal-priority", "fovea-first")
 THESIS = ("region-based", "coarse-to-fine")
 
 
@@ -41,27 +41,28 @@ def error_at(curve, b):
 def main():
     if len(sys.argv) < 2:
         sys.exit(__doc__)
-    print("| volume | step points | above region-based | above coarse-to-fine | largest excess |")
-    print("|---|---:|---:|---:|---:|")
+    print("| volume | scheme | step points | above region-based | above coarse-to-fine | "
+          "largest excess |")
+    print("|---|---|---:|---:|---:|---:|")
     for path in sys.argv[1:]:
         volume, rate, c = curves(path)
-        if OURS not in c or any(t not in c for t in THESIS):
-            sys.exit(f"{path}: needs {OURS} and both thesis schemes")
+        if any(s not in c for s in OURS + THESIS):
+            sys.exit(f"{path}: needs {', '.join(OURS + THESIS)}")
         points = sorted({b for curve in c.values() for b, _ in curve})
-        above = {t: 0 for t in THESIS}
-        worst = 0.0
-        for b in points:
-            ours = error_at(c[OURS], b)
-            for t in THESIS:
-                theirs = error_at(c[t], b)
-                if theirs is None:
-                    continue
-                if ours is None or ours > theirs:
-                    above[t] += 1
-                    worst = max(worst, float("inf") if ours is None else ours - theirs)
-        print(f"| {volume} | {len(points)} | {above['region-based']} | "
-              f"{above['coarse-to-fine']} | {worst:.6f} |")
-
+        for name in OURS:
+            above = {t: 0 for t in THESIS}
+            worst = 0.0
+            for b in points:
+                ours = error_at(c[name], b)
+                for t in THESIS:
+                    theirs = error_at(c[t], b)
+                    if theirs is None:
+                        continue
+                    if ours is None or ours > theirs:
+                        above[t] += 1
+                        worst = max(worst, float("inf") if ours is None else ours - theirs)
+            print(f"| {volume} | {name} | {len(points)} | {above['region-based']} | "
+                  f"{above['coarse-to-fine']} | {worst:.6f} |")
 
 if __name__ == "__main__":
     main()

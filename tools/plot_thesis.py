@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 COLOURS = {"region-based": "tab:blue", "coarse-to-fine": "tab:orange",
-           "foveal-priority": "tab:green"}
+           "foveal-priority": "tab:green", "fovea-first": "tab:red"}
 PSNR_CAP = 60.0  # identical images give +inf; drawn at the cap
 
 

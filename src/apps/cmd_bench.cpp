@@ -154,29 +154,32 @@ int runBenchRender(const BenchRenderArgs& args) {
         }
     }
     if (file) std::fclose(file);
-    // Is foveal-priority's step curve at or under both others' at every byte count where any
-    // of them steps?
+    // Is each of our step curves at or under each thesis scheme's at every byte count where
+    // any curve steps?
     std::vector<int64_t> steps;
     for (const auto& curve : curves)
         for (const CurvePoint& p : curve) steps.push_back(p.bytes);
     std::sort(steps.begin(), steps.end());
     steps.erase(std::unique(steps.begin(), steps.end()), steps.end());
-    const std::vector<CurvePoint>& ours = curves.back();
-    for (size_t other = 0; other + 1 < curves.size(); ++other) {
-        int64_t above = 0, worstAt = 0;
-        double worst = 0;
-        for (const int64_t b : steps) {
-            const double excess =
-                errorAt(ours, b, blankError) - errorAt(curves[other], b, blankError);
-            if (excess > 0) ++above;
-            if (excess > worst) {
-                worst = excess;
-                worstAt = b;
+    for (size_t ours = 0; ours < curves.size(); ++ours) {
+        if (!ordersByGain(kSchemes[ours])) continue;
+        for (size_t other = 0; other < curves.size(); ++other) {
+            if (ordersByGain(kSchemes[other])) continue;
+            int64_t above = 0, worstAt = 0;
+            double worst = 0;
+            for (const int64_t b : steps) {
+                const double excess =
+                    errorAt(curves[ours], b, blankError) - errorAt(curves[other], b, blankError);
+                if (excess > 0) ++above;
+                if (excess > worst) {
+                    worst = excess;
+                    worstAt = b;
+                }
             }
+            fmt::print(stderr, "{} against {}: above it at {} of {} step points{}\n",
+                       schemeName(kSchemes[ours]), schemeName(kSchemes[other]), above, steps.size(),
+                       above ? fmt::format(" (most by {:.6f} at {} bytes)", worst, worstAt) : "");
         }
-        fmt::print(stderr, "foveal-priority against {}: above it at {} of {} step points{}\n",
-                   schemeName(kSchemes[other]), above, steps.size(),
-                   above ? fmt::format(" (most by {:.6f} at {} bytes)", worst, worstAt) : "");
     }
     return 0;
 }

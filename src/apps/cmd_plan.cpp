@@ -35,9 +35,8 @@ int runPlan(const PlanArgs& args) {
     } else if (const auto s = schemeFromName(args.scheme)) {
         schemes = {*s};
     } else {
-        fail("--scheme {}: expected region-based, coarse-to-fine, foveal-priority, both (the "
-             "thesis's two) or all",
-             args.scheme);
+        fail("--scheme {}: expected {}, both (the thesis's two) or all", args.scheme,
+             schemeChoices());
     }
     const ScheduleOptions options{!args.keepPadding};
     const std::vector<Roi> rois = roisPerLayer(layout, request);
@@ -124,8 +123,7 @@ Command addPlanCommand(CLI::App& fovea) {
             },
             "X,Y,Z"));
     app->add_option("--fovea-size", args->size, "Fovea size in voxels")->required();
-    app->add_option("--scheme", args->scheme,
-                    "region-based, coarse-to-fine, foveal-priority, both (the thesis's two) or all")
+    app->add_option("--scheme", args->scheme, schemeChoices() + ", both (the thesis's two) or all")
         ->capture_default_str();
     app->add_flag("--keep-padding", args->keepPadding,
                   "Keep nodes that cover only padding (the thesis's equations exactly)");

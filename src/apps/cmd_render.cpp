@@ -110,9 +110,7 @@ int runRender(const RenderArgs& args) {
         const FoveaRequest request{parseTriple(args.fovea, "--fovea"), args.foveaSize};
         validateFovea(layout, request);
         const auto scheme = schemeFromName(args.scheme);
-        if (!scheme)
-            fail("--scheme {}: expected region-based, coarse-to-fine or foveal-priority",
-                 args.scheme);
+        if (!scheme) fail("--scheme {}: expected {}", args.scheme, schemeChoices());
         const Schedule schedule = makeSchedule(*opened, request, *scheme);
         if (args.iterations == 0 || args.iterations < -1)
             fail("--iterations {}: expected 1 to {}", args.iterations, schedule.iterations.size());
@@ -202,7 +200,7 @@ Command addRenderCommand(CLI::App& fovea) {
     app->add_option("--mode", args->mode, "ea (default of the preset), mip or xray");
     app->add_option("--fovea", args->fovea, "Fovea centre X,Y,Z: render progressively (a store)");
     app->add_option("--fovea-size", args->foveaSize, "Fovea size (ROI side in every layer)");
-    app->add_option("--scheme", args->scheme, "region-based, coarse-to-fine or foveal-priority");
+    app->add_option("--scheme", args->scheme, schemeChoices());
     app->add_option("--iterations", args->iterations, "Stop after this many iterations");
     app->add_option("--method", args->method, "shear-warp (default) or raycast (the truth)");
     app->add_option("--truth", args->truth,

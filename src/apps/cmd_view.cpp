@@ -88,8 +88,7 @@ int runView(const ViewArgs& args) {
     if (!args.fovea.empty())
         o.fovea = FoveaRequest{parseTriple(args.fovea, "--fovea"), args.foveaSize};
     const auto scheme = schemeFromName(args.scheme);
-    if (!scheme)
-        fail("--scheme {}: expected region-based, coarse-to-fine or foveal-priority", args.scheme);
+    if (!scheme) fail("--scheme {}: expected {}", args.scheme, schemeChoices());
     o.scheme = *scheme;
     o.view = parseViewOptions(args.view, args.image, args.zoom);
     o.tf = loadTransferFunction(args.tf);
@@ -212,8 +211,7 @@ Command addViewCommand(CLI::App& fovea) {
     app->add_option("--fovea", args->fovea,
                     "Start at this centre X,Y,Z (default: the stream's, or the volume's centre)");
     app->add_option("--fovea-size", args->foveaSize, "Fovea size")->capture_default_str();
-    app->add_option("--scheme", args->scheme, "region-based, coarse-to-fine or foveal-priority")
-        ->capture_default_str();
+    app->add_option("--scheme", args->scheme, schemeChoices())->capture_default_str();
     app->add_option("--view", args->view, "Yaw,pitch in degrees")->capture_default_str();
     app->add_option("--image", args->image, "Image size WIDTHxHEIGHT")->capture_default_str();
     app->add_option("--zoom", args->zoom, "1 fits the volume's largest side");

@@ -40,9 +40,7 @@ std::vector<ScriptStep> parseScript(const std::string& text, const std::string& 
             } else if (command == "scheme") {
                 step.scheme = schemeFromName(argument);
                 if (!step.scheme)
-                    bad(fmt::format(
-                        "scheme {}: expected region-based, coarse-to-fine or foveal-priority",
-                        argument));
+                    bad(fmt::format("scheme {}: expected {}", argument, schemeChoices()));
             } else if (command == "view") {
                 step.view = parseAngles(argument, "view");
             } else if (command == "tf") {

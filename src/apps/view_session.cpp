@@ -127,9 +127,9 @@ ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epo
     // As the server puts off what is finer than a pixel (culling only leaves nodes out).
     deferSubPixel(schedule, layout(), client_.volumeMeta().spacing, pixelMm);
     r.all = keysOf(schedule);
-    // Foveal-priority's cuts depend on the store's node sizes and energies, which a viewer does
-    // not have: its nodes are known culled only when the whole epoch is done.
-    const bool cutsKnown = wanted.scheme != Scheme::FovealPriority;
+    // Our schemes' cuts depend on the store's node sizes and energies, which a viewer does not
+    // have: their nodes are known culled only when the whole epoch is done.
+    const bool cutsKnown = !ordersByGain(wanted.scheme);
     for (size_t i = 0; i < schedule.iterations.size(); ++i)
         for (const NodeKey& key : schedule.iterations[i])
             r.iterationOf[key] = cutsKnown ? static_cast<int>(i + 1) : kAtEpochEnd;

@@ -292,9 +292,11 @@ fovealPriorityTerms(const Layout& layout, const FoveaRequest& request, const Spa
 
 Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& request,
                                 const Spacing& spacing, std::span<const NodeKey> wf,
-                                std::span<const NodeGain> gains, const ScheduleOptions& options) {
+                                std::span<const NodeGain> gains, Scheme scheme,
+                                const ScheduleOptions& options) {
+    assert(ordersByGain(scheme));
     Schedule schedule;
-    schedule.scheme = Scheme::FovealPriority;
+    schedule.scheme = scheme;
     if (wf.empty()) return schedule;
     const std::vector<int32_t> position = positionsIn(layout, wf);
     // The phases: coarse-to-fine's iterations, so that at the end of each this order holds
@@ -311,6 +313,10 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
         fovealPriorityTerms(layout, request, spacing, wf, gains, phase);
     const std::vector<bool> milestone = fullResolutionFovea(layout, request, wf, position);
     int64_t milestoneLeft = std::count(milestone.begin(), milestone.end(), true);
+    double milestoneBytes = 0;
+    for (size_t i = 0; i < wf.size(); ++i)
+        if (milestone[i]) milestoneBytes += gains[i].bytes;
+    double milestoneBytesLeft = milestoneBytes;
 
     // Preview: every average block, the one holding the fovea's centre first, then by benefit
     // per byte (a coarse image is what it is for).
@@ -333,7 +339,10 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
         iterations.back().push_back(wf[i]);
         sent[i] = true;
         bytes += gains[i].bytes;
-        if (milestone[i]) --milestoneLeft;
+        if (milestone[i]) {
+            --milestoneLeft;
+            milestoneBytesLeft -= gains[i].bytes;
+        }
     };
     auto endIteration = [&] {
         if (!iterations.back().empty()) iterations.emplace_back();
@@ -348,14 +357,43 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
         if (terms[a].key != terms[b].key) return terms[a].key < terms[b].key;
         return a > b;
     };
+    auto parentSent = [&](size_t i) {
+        const auto parent = layout.parent(wf[i]);
+        return !parent ||
+               sent[static_cast<size_t>(position[static_cast<size_t>(layout.indexOf(*parent))])];
+    };
+    auto offerChildren = [&](size_t i, const auto& offer) {
+        std::array<NodeKey, 8> children;
+        const int n = layout.children(wf[i], children);
+        for (int c = 0; c < n; ++c) {
+            const int32_t at = position[static_cast<size_t>(layout.indexOf(children[c]))];
+            if (at >= 0) offer(static_cast<size_t>(at));
+        }
+    };
+
+    if (scheme == Scheme::FoveaFirst && milestoneLeft > 0) {
+        // The fovea's phase: its nodes must all go, others only while the fovea still completes
+        // within the slack. A node left out here goes in its own phase later.
+        const double deadline = (1 + kFoveaFirstSlack) * milestoneBytes;
+        std::priority_queue<size_t, std::vector<size_t>, decltype(worse)> ready(worse);
+        auto offer = [&](size_t i) {
+            if (!sent[i] && parentSent(i)) ready.push(i);
+        };
+        for (size_t i = 0; i < wf.size(); ++i) offer(i);
+        while (milestoneLeft > 0 && !ready.empty()) {
+            const size_t i = ready.top();
+            ready.pop();
+            if (!milestone[i] && bytes + gains[i].bytes + milestoneBytesLeft > deadline) continue;
+            if (bytes >= cut) endIteration();
+            send(i);
+            offerChildren(i, offer);
+        }
+        endIteration();
+    }
     for (size_t p = 0; p < coarse.iterations.size(); ++p) {
         std::priority_queue<size_t, std::vector<size_t>, decltype(worse)> ready(worse);
         auto offer = [&](size_t i) {
-            if (sent[i] || phase[i] != static_cast<int>(p)) return;
-            const auto parent = layout.parent(wf[i]);
-            if (!parent ||
-                sent[static_cast<size_t>(position[static_cast<size_t>(layout.indexOf(*parent))])])
-                ready.push(i);
+            if (!sent[i] && phase[i] == static_cast<int>(p) && parentSent(i)) ready.push(i);
         };
         for (const NodeKey& key : coarse.iterations[p])
             offer(static_cast<size_t>(position[static_cast<size_t>(layout.indexOf(key))]));
@@ -364,12 +402,7 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
             ready.pop();
             if (bytes >= cut) endIteration();
             send(i);
-            std::array<NodeKey, 8> children;
-            const int n = layout.children(wf[i], children);
-            for (int c = 0; c < n; ++c) {
-                const int32_t at = position[static_cast<size_t>(layout.indexOf(children[c]))];
-                if (at >= 0) offer(static_cast<size_t>(at));
-            }
+            offerChildren(i, offer);
             // The full-resolution fovea ends an iteration, so it has an image of its own.
             if (milestone[i] && milestoneLeft == 0) endIteration();
         }
@@ -382,20 +415,20 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
 Schedule makeSchedule(const Store& store, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options) {
     const Layout& layout = store.layout();
-    if (scheme != Scheme::FovealPriority) return makeSchedule(layout, request, scheme, options);
+    if (!ordersByGain(scheme)) return makeSchedule(layout, request, scheme, options);
     const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
     return fovealPrioritySchedule(layout, request, store.header().spacing, wf, nodeGains(store, wf),
-                                  options);
+                                  scheme, options);
 }
 
 Schedule makeSchedule(NodeGainCache& cache, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options) {
     const Store& store = cache.store();
     const Layout& layout = store.layout();
-    if (scheme != Scheme::FovealPriority) return makeSchedule(layout, request, scheme, options);
+    if (!ordersByGain(scheme)) return makeSchedule(layout, request, scheme, options);
     const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
     return fovealPrioritySchedule(layout, request, store.header().spacing, wf, cache.gains(wf),
-                                  options);
+                                  scheme, options);
 }
 
 } // namespace fovea

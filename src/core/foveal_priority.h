@@ -65,14 +65,22 @@ fovealPriorityTerms(const Layout& layout, const FoveaRequest& request, const Spa
                     std::span<const NodeKey> wf, std::span<const NodeGain> gains,
                     std::span<const int> group = {});
 
+// What fovea-first may send besides the full-resolution fovea before it is complete, as a
+// fraction of the fovea's own bytes (preview included): the "within 10%".
+inline constexpr double kFoveaFirstSlack = 0.1;
+
 // W_f (foveatedNodeSet(layout, request, options)) in foveal-priority order. Iteration 1 is the
 // preview: every average block, the one holding the fovea's centre first. Then, phase by phase
 // (coarse-to-fine's iterations, the preview taken out), the phase's nodes by their best chain
 // of benefit per byte, parents first. Iterations end where a phase ends, where the bytes sent
 // double, and right after the node that completes the full-resolution fovea.
+// Scheme::FoveaFirst puts one phase before the others, right after the preview: the
+// full-resolution fovea's nodes and, by the same order, any other node that still leaves the
+// fovea complete within (1 + kFoveaFirstSlack) times its own bytes.
 Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& request,
                                 const Spacing& spacing, std::span<const NodeKey> wf,
                                 std::span<const NodeGain> gains,
+                                Scheme scheme = Scheme::FovealPriority,
                                 const ScheduleOptions& options = {});
 
 // Payload bytes `schedule` sends until every node of `milestone` is held (all its bytes if it
@@ -80,7 +88,7 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
 int64_t bytesUntilHeld(const Store& store, const Schedule& schedule,
                        std::span<const NodeKey> milestone);
 
-// Any scheme over a store: foveal-priority from the store's own coefficients and sizes, the
+// Any scheme over a store: ours from the store's own coefficients and sizes, the
 // thesis's schemes as the layout-only makeSchedule gives them.
 Schedule makeSchedule(const Store& store, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options = {});

@@ -15,6 +15,8 @@ std::string_view schemeName(Scheme scheme) {
         return "coarse-to-fine";
     case Scheme::FovealPriority:
         return "foveal-priority";
+    case Scheme::FoveaFirst:
+        return "fovea-first";
     }
     return "unknown";
 }
@@ -23,7 +25,17 @@ std::optional<Scheme> schemeFromName(std::string_view name) {
     if (name == "region-based") return Scheme::RegionBased;
     if (name == "coarse-to-fine") return Scheme::CoarseToFine;
     if (name == "foveal-priority") return Scheme::FovealPriority;
+    if (name == "fovea-first") return Scheme::FoveaFirst;
     return std::nullopt;
+}
+
+std::string schemeChoices() {
+    std::string out;
+    for (size_t i = 0; i < std::size(kSchemes); ++i) {
+        if (i) out += i + 1 == std::size(kSchemes) ? " or " : ", ";
+        out += schemeName(kSchemes[i]);
+    }
+    return out;
 }
 
 Scheme nextScheme(Scheme scheme) {
@@ -87,10 +99,10 @@ private:
 
 Schedule makeSchedule(const Layout& layout, const FoveaRequest& request, Scheme scheme,
                       const ScheduleOptions& options) {
-    if (scheme == Scheme::FovealPriority) {
+    if (ordersByGain(scheme)) {
         const std::vector<NodeKey> wf = foveatedNodeSet(layout, request, options);
         return fovealPrioritySchedule(layout, request, Spacing{1, 1, 1}, wf,
-                                      priorNodeGains(layout, wf), options);
+                                      priorNodeGains(layout, wf), scheme, options);
     }
     const std::vector<Roi> rois = roisPerLayer(layout, request);
     const int levels = layout.maxLayer();

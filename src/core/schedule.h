@@ -4,6 +4,7 @@
 #include "layout.h"
 
 #include <optional>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -16,12 +17,22 @@ enum class Scheme : uint8_t {
     // Ours (foveal_priority.h): a preview of the average blocks, then the expected drop in
     // foveal-weighted image error per byte, best first.
     FovealPriority = 3,
+    // Ours: the same preview, then the full-resolution fovea (region-based's first iteration)
+    // complete within 10% more bytes than region-based needs for it, then foveal-priority's
+    // order for the rest (docs/foveation.md, "fovea-first").
+    FoveaFirst = 4,
 };
 inline constexpr Scheme kSchemes[] = {Scheme::RegionBased, Scheme::CoarseToFine,
-                                      Scheme::FovealPriority};
+                                      Scheme::FovealPriority, Scheme::FoveaFirst};
+// Ours, ordered from the store's node energies (foveal_priority.h).
+inline constexpr bool ordersByGain(Scheme scheme) {
+    return scheme == Scheme::FovealPriority || scheme == Scheme::FoveaFirst;
+}
 
 std::string_view schemeName(Scheme scheme);
 std::optional<Scheme> schemeFromName(std::string_view name);
+// Every scheme's name, for help and errors: "region-based, coarse-to-fine, ... or fovea-first".
+std::string schemeChoices();
 // The scheme after `scheme` in kSchemes, round (a viewer's key cycles through them).
 Scheme nextScheme(Scheme scheme);
 

@@ -47,7 +47,8 @@ static_assert(static_cast<int>(fb::Scheme::RegionBased) == static_cast<int>(Sche
                   static_cast<int>(Scheme::CoarseToFine) &&
               static_cast<int>(fb::Scheme::FovealPriority) ==
                   static_cast<int>(Scheme::FovealPriority) &&
-              static_cast<int>(fb::Scheme::MAX) == static_cast<int>(Scheme::FovealPriority));
+              static_cast<int>(fb::Scheme::FoveaFirst) == static_cast<int>(Scheme::FoveaFirst) &&
+              static_cast<int>(fb::Scheme::MAX) == static_cast<int>(Scheme::FoveaFirst));
 static_assert(static_cast<int>(fb::TfUnits::Normalized) == static_cast<int>(TfUnits::Normalized) &&
               static_cast<int>(fb::TfUnits::Physical) == static_cast<int>(TfUnits::Physical));
 static_assert(static_cast<int>(TfUnits::Normalized) ==
@@ -107,6 +108,7 @@ bool known(Scheme scheme) {
     case Scheme::RegionBased:
     case Scheme::CoarseToFine:
     case Scheme::FovealPriority:
+    case Scheme::FoveaFirst:
         return true;
     }
     return false;
