@@ -261,24 +261,39 @@ TEST(FovealPriority, theStoresOrderHasTheSameShapeAndIsDeterministic) {
             EXPECT_EQ(flatten(s), flatten(makeSchedule(store, request, scheme)));
             EXPECT_EQ(flatten(s), flatten(makeSchedule(cache, request, scheme)));
         }
-        // Fovea-first holds the full-resolution fovea within 10% more bytes than region-based
-        // (each node counting at least one byte), or right after the preview where the preview
-        // alone is more than that.
+        // Fovea-first holds the full-resolution fovea within 10% more link bytes than
+        // region-based (each node counting at least one byte, and its overhead), or right after
+        // the preview where the preview alone is more than that.
         const std::vector<NodeKey> fullFovea =
             makeSchedule(store, request, Scheme::RegionBased).iterations.front();
-        const Schedule first = makeSchedule(store, request, Scheme::FoveaFirst);
-        const int64_t preview = bytesUntilHeld(store, first, first.iterations.front());
-        int64_t rest = 0, fovea = 0;
-        for (const NodeKey& key : fullFovea) {
-            fovea += store.entry(key).size;
-            if (key.level != kAverageLevel) rest += store.entry(key).size;
+        for (const double overhead : {0.0, 200.0, 5000.0}) {
+            ScheduleOptions options;
+            options.nodeOverheadBytes = overhead;
+            const Schedule first = makeSchedule(store, request, Scheme::FoveaFirst, options);
+            expectShape(store.layout(), request, first, options);
+            // Link bytes until every node of `milestone` is held.
+            auto linkUntil = [&](const std::vector<NodeKey>& milestone) {
+                std::set<NodeKey> left(milestone.begin(), milestone.end());
+                double bytes = 0;
+                for (const NodeKey& key : flatten(first)) {
+                    if (left.empty()) break;
+                    bytes += static_cast<double>(store.entry(key).size) + overhead;
+                    left.erase(key);
+                }
+                return bytes;
+            };
+            double fovea = 0, rest = 0;
+            for (const NodeKey& key : fullFovea) {
+                const double b = static_cast<double>(store.entry(key).size) + overhead;
+                fovea += b;
+                if (key.level != kAverageLevel) rest += b;
+            }
+            EXPECT_LE(linkUntil(fullFovea),
+                      std::max((1 + kFoveaFirstSlack) * (fovea + double(fullFovea.size())),
+                               linkUntil(first.iterations.front()) + rest))
+                << "fovea (" << request.centre[0] << "," << request.centre[1] << ","
+                << request.centre[2] << ") size " << request.size << ", overhead " << overhead;
         }
-        EXPECT_LE(
-            bytesUntilHeld(store, first, fullFovea),
-            std::max<double>((1 + kFoveaFirstSlack) * fovea + static_cast<double>(fullFovea.size()),
-                             preview + rest))
-            << "fovea (" << request.centre[0] << "," << request.centre[1] << ","
-            << request.centre[2] << ") size " << request.size;
         // A store's thesis schemes are the layout's.
         EXPECT_EQ(flatten(makeSchedule(store, request, Scheme::CoarseToFine)),
                   flatten(makeSchedule(store.layout(), request, Scheme::CoarseToFine)));

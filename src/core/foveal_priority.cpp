@@ -313,9 +313,11 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
         fovealPriorityTerms(layout, request, spacing, wf, gains, phase);
     const std::vector<bool> milestone = fullResolutionFovea(layout, request, wf, position);
     int64_t milestoneLeft = std::count(milestone.begin(), milestone.end(), true);
+    // On the link: fovea-first's deadline counts what a node costs there.
+    auto linkBytes = [&](size_t i) { return gains[i].bytes + options.nodeOverheadBytes; };
     double milestoneBytes = 0;
     for (size_t i = 0; i < wf.size(); ++i)
-        if (milestone[i]) milestoneBytes += gains[i].bytes;
+        if (milestone[i]) milestoneBytes += linkBytes(i);
     double milestoneBytesLeft = milestoneBytes;
 
     // Preview: every average block, the one holding the fovea's centre first, then by benefit
@@ -334,14 +336,15 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
 
     std::vector<std::vector<NodeKey>>& iterations = schedule.iterations;
     std::vector<bool> sent(wf.size(), false);
-    double bytes = 0, cut = 0;
+    double bytes = 0, cut = 0, link = 0;
     auto send = [&](size_t i) {
         iterations.back().push_back(wf[i]);
         sent[i] = true;
         bytes += gains[i].bytes;
+        link += linkBytes(i);
         if (milestone[i]) {
             --milestoneLeft;
-            milestoneBytesLeft -= gains[i].bytes;
+            milestoneBytesLeft -= linkBytes(i);
         }
     };
     auto endIteration = [&] {
@@ -383,7 +386,7 @@ Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& reques
         while (milestoneLeft > 0 && !ready.empty()) {
             const size_t i = ready.top();
             ready.pop();
-            if (!milestone[i] && bytes + gains[i].bytes + milestoneBytesLeft > deadline) continue;
+            if (!milestone[i] && link + linkBytes(i) + milestoneBytesLeft > deadline) continue;
             if (bytes >= cut) endIteration();
             send(i);
             offerChildren(i, offer);

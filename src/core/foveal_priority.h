@@ -76,7 +76,8 @@ inline constexpr double kFoveaFirstSlack = 0.1;
 // double, and right after the node that completes the full-resolution fovea.
 // Scheme::FoveaFirst puts one phase before the others, right after the preview: the
 // full-resolution fovea's nodes and, by the same order, any other node that still leaves the
-// fovea complete within (1 + kFoveaFirstSlack) times its own bytes.
+// fovea complete within (1 + kFoveaFirstSlack) times its own bytes (on the link: each node with
+// options.nodeOverheadBytes).
 Schedule fovealPrioritySchedule(const Layout& layout, const FoveaRequest& request,
                                 const Spacing& spacing, std::span<const NodeKey> wf,
                                 std::span<const NodeGain> gains,

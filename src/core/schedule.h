@@ -40,6 +40,9 @@ struct ScheduleOptions {
     // Leave out nodes whose footprint is all padding: no voxel of the original extent depends
     // on them. Off gives the thesis's equations over the padded grid exactly.
     bool skipPadding = true;
+    // What the link carries for each node besides its code (a server's envelope and topic,
+    // ~200 B): fovea-first's deadline is on the link's bytes, which is time.
+    double nodeOverheadBytes = 0;
 };
 
 struct Schedule {

@@ -372,8 +372,18 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.push_back(*set);
         s->foveas.back().transferFunction.clear(); // centre, size, scheme, pixel_mm are sent on
         s->fresh.clear();
-        // Foveal-priority orders by the store's node energies, each node decoded once.
-        Schedule schedule = makeSchedule(gains_[s->volume], set->request(), set->scheme);
+        // Ours order by the store's node energies, each node decoded once; fovea-first budgets
+        // the link's bytes, a node's envelope and topic included.
+        ScheduleOptions options;
+        wire::NodeEnvelope sample = storedNodeEnvelope(stores_[s->volume], layout.keyOf(0));
+        sample.stream = s->name;
+        sample.foveaCentre = set->centre;
+        sample.foveaSize = set->size;
+        sample.scheme = set->scheme;
+        sample.pixelMm = set->pixelMm;
+        options.nodeOverheadBytes =
+            static_cast<double>(s->name.size() + envelopes_.write(sample).size());
+        Schedule schedule = makeSchedule(gains_[s->volume], set->request(), set->scheme, options);
         // What the viewer cannot see is left out, what is finer than its pixels goes last.
         const ScheduleShape shape =
             shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
