@@ -66,8 +66,11 @@ fovealPriorityTerms(const Layout& layout, const FoveaRequest& request, const Spa
                     std::span<const int> group = {});
 
 // What fovea-first may send besides the full-resolution fovea before it is complete, as a
-// fraction of the fovea's own bytes (preview included): the issue's "within 10%".
-inline constexpr double kFoveaFirstSlack = 0.1;
+// fraction of the fovea's own link bytes (preview included). The goal is "within 10% of
+// region-based's time"; half of it is kept for what bytes do not count: a paced link's burst
+// lets region-based's first 20 ms of bytes out at once, which raises the time ratio above the
+// byte ratio (docs/foveation.md).
+inline constexpr double kFoveaFirstSlack = 0.05;
 
 // W_f (foveatedNodeSet(layout, request, options)) in foveal-priority order. Iteration 1 is the
 // preview: every average block, the one holding the fovea's centre first. Then, phase by phase
