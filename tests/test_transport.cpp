@@ -507,49 +507,61 @@ TEST_P(Transport, aRestartedServerIsRejoinedAndTheCacheKept) {
 INSTANTIATE_TEST_SUITE_P(Sockets, Transport, ::testing::Values("tcp", "ipc"),
                          [](const auto& p) { return p.param; });
 
-TEST(TransportSchemes, theServerSendsTheStoresFovealPriorityOrder) {
-    TempDir dir;
-    Server server(serverOptions(endpointsFor("tcp", dir)));
-    server.start();
-    const Store store = Store::open(smallStore().path);
-    const FoveaRequest fovea{{20, 14, 11}, 8};
-    const Schedule schedule = makeSchedule(store, fovea, Scheme::FovealPriority);
-    const std::vector<NodeKey> keys = keysOf(schedule);
-    // The store's order, not the layout's prior: the server must have used the store.
-    EXPECT_NE(keys, keysOf(makeSchedule(store.layout(), fovea, Scheme::FovealPriority)));
-
-    // A plain SUB beside the viewer records the order of what is published.
-    zmq::context_t context(1);
-    zmq::socket_t sub(context, zmq::socket_type::sub);
-    sub.set(zmq::sockopt::linger, 0);
-    sub.set(zmq::sockopt::rcvtimeo, 3000);
-    sub.connect(server.dataEndpoint());
-    sub.set(zmq::sockopt::subscribe, "s");
-    Viewer viewer(clientOptions(server));
-    viewer.start("s");
-    std::this_thread::sleep_for(300ms); // the slow joiner: let the subscription arrive
-    const wire::FoveaAccepted accepted = viewer.client.setFovea(fovea, Scheme::FovealPriority);
-    viewer.renderer.setFovea(store.layout(), fovea);
-    EXPECT_EQ(accepted.nodesScheduled, keys.size());
-    std::vector<NodeKey> order;
-    while (order.size() < keys.size()) {
-        std::vector<zmq::message_t> parts;
-        for (bool more = true; more;) {
-            zmq::message_t m;
-            if (!sub.recv(m)) break;
-            more = m.more();
-            parts.push_back(std::move(m));
+TEST(TransportSchemes, theServerSendsTheStoresOrderForOurSchemes) {
+    for (const Scheme scheme : {Scheme::FovealPriority, Scheme::FoveaFirst}) {
+        SCOPED_TRACE(std::string(schemeName(scheme)));
+        TempDir dir;
+        Server server(serverOptions(endpointsFor("tcp", dir)));
+        server.start();
+        const Store store = Store::open(smallStore().path);
+        const FoveaRequest fovea{{20, 14, 11}, 8};
+        wire::SetFovea asked;
+        asked.stream = "s";
+        asked.centre = fovea.centre;
+        asked.size = fovea.size;
+        asked.scheme = scheme;
+        NodeGainCache gains(store);
+        const Schedule schedule = transport::streamSchedule(gains, asked);
+        const std::vector<NodeKey> keys = keysOf(schedule);
+        // The store's order, not the layout's prior: the server must have used the store.
+        EXPECT_NE(keys, keysOf(makeSchedule(store.layout(), fovea, scheme)));
+        if (scheme == Scheme::FovealPriority) {
+            EXPECT_EQ(keys, keysOf(makeSchedule(store, fovea, scheme)));
         }
-        if (parts.size() != 3) break;
-        const auto e =
-            wire::decodeEnvelope({static_cast<const uint8_t*>(parts[1].data()), parts[1].size()});
-        ASSERT_TRUE(e);
-        EXPECT_EQ(e->scheme, Scheme::FovealPriority);
-        order.push_back(e->key);
+
+        // A plain SUB beside the viewer records the order of what is published.
+        zmq::context_t context(1);
+        zmq::socket_t sub(context, zmq::socket_type::sub);
+        sub.set(zmq::sockopt::linger, 0);
+        sub.set(zmq::sockopt::rcvtimeo, 3000);
+        sub.connect(server.dataEndpoint());
+        sub.set(zmq::sockopt::subscribe, "s");
+        Viewer viewer(clientOptions(server));
+        viewer.start("s");
+        std::this_thread::sleep_for(300ms); // the slow joiner: let the subscription arrive
+        const wire::FoveaAccepted accepted = viewer.client.setFovea(fovea, scheme);
+        viewer.renderer.setFovea(store.layout(), fovea);
+        EXPECT_EQ(accepted.nodesScheduled, keys.size());
+        std::vector<NodeKey> order;
+        while (order.size() < keys.size()) {
+            std::vector<zmq::message_t> parts;
+            for (bool more = true; more;) {
+                zmq::message_t m;
+                if (!sub.recv(m)) break;
+                more = m.more();
+                parts.push_back(std::move(m));
+            }
+            if (parts.size() != 3) break;
+            const auto e = wire::decodeEnvelope(
+                {static_cast<const uint8_t*>(parts[1].data()), parts[1].size()});
+            ASSERT_TRUE(e);
+            EXPECT_EQ(e->scheme, scheme);
+            order.push_back(e->key);
+        }
+        EXPECT_EQ(order, keys);
+        ASSERT_TRUE(converge({&viewer}, keys));
+        EXPECT_EQ(maxChannelDifference(viewer.image(), offlineImage(store, schedule, fovea)), 0.0);
     }
-    EXPECT_EQ(order, keys);
-    ASSERT_TRUE(converge({&viewer}, keys));
-    EXPECT_EQ(maxChannelDifference(viewer.image(), offlineImage(store, schedule, fovea)), 0.0);
 }
 
 namespace {

@@ -14,6 +14,7 @@
 #include "raycast.h"
 #include "readers.h"
 #include "reconstruct.h"
+#include "server.h"
 #include "store.h"
 #include "thesis_bench.h"
 
@@ -394,9 +395,15 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
     }
 
     std::vector<Run> runs;
+    NodeGainCache gains(store);
     for (Scheme scheme : kSchemes) {
-        // The server's own schedule (foveal-priority's from the store's node energies).
-        const Schedule schedule = makeSchedule(store, setting.fovea, scheme);
+        // The server's own schedule for the stream the bench's client joins.
+        wire::SetFovea asked;
+        asked.stream = kThesisStream;
+        asked.centre = setting.fovea.centre;
+        asked.size = setting.fovea.size;
+        asked.scheme = scheme;
+        const Schedule schedule = transport::streamSchedule(gains, asked);
         for (const std::string& rate : rates) {
             Run run;
             run.scheme = scheme;

@@ -69,7 +69,7 @@ StreamRun streamSchedule(const std::string& storePath, uint64_t bytesPerSecond,
     transport::Client client(clientOptions);
     client.connect();
     const std::string volume = server.volumes().front().name;
-    client.join("thesis", volume, true);
+    client.join(kThesisStream, volume, true);
     run.meta = client.volumeMeta();
     // The slow joiner: the SUB's subscription reaches the PUB a moment after join() returns; a
     // lost head would cost a resend (counted, so a run where this was not enough shows).

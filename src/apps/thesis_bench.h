@@ -18,6 +18,9 @@
 
 namespace fovea::apps {
 
+// The stream the bench's client joins.
+inline constexpr const char* kThesisStream = "thesis";
+
 // One data message as the client received it.
 struct ReceivedMessage {
     wire::NodeEnvelope envelope;
@@ -39,9 +42,9 @@ struct StreamRun {
 };
 
 // Serves `storePath` (as the volume named by its stem) paced to `bytesPerSecond` on 127.0.0.1
-// with wildcard ports, and asks for `request` with `scheme` from a new Client. `schedule` is the
-// scheme's makeSchedule for the request, which the server follows; the run stops when it has
-// all arrived or after `cap`. Throws Error when the server or the client fails.
+// with wildcard ports, and asks for `request` with `scheme` from a new Client on kThesisStream.
+// `schedule` is the server's for that request (transport::streamSchedule); the run stops when it
+// has all arrived or after `cap`. Throws Error when the server or the client fails.
 StreamRun streamSchedule(const std::string& storePath, uint64_t bytesPerSecond,
                          const FoveaRequest& request, Scheme scheme, const Schedule& schedule,
                          std::chrono::seconds cap);

@@ -372,18 +372,7 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
         s->foveas.push_back(*set);
         s->foveas.back().transferFunction.clear(); // centre, size, scheme, pixel_mm are sent on
         s->fresh.clear();
-        // Ours order by the store's node energies, each node decoded once; fovea-first budgets
-        // the link's bytes, a node's envelope and topic included.
-        ScheduleOptions options;
-        wire::NodeEnvelope sample = storedNodeEnvelope(stores_[s->volume], layout.keyOf(0));
-        sample.stream = s->name;
-        sample.foveaCentre = set->centre;
-        sample.foveaSize = set->size;
-        sample.scheme = set->scheme;
-        sample.pixelMm = set->pixelMm;
-        options.nodeOverheadBytes =
-            static_cast<double>(s->name.size() + envelopes_.write(sample).size());
-        Schedule schedule = makeSchedule(gains_[s->volume], set->request(), set->scheme, options);
+        Schedule schedule = streamSchedule(gains_[s->volume], *set);
         // What the viewer cannot see is left out, what is finer than its pixels goes last.
         const ScheduleShape shape =
             shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
@@ -477,6 +466,23 @@ wire::NodeEnvelope storedNodeEnvelope(const Store& store, const NodeKey& key) {
     e.valueMin = entry.valueMin;
     e.valueMax = entry.valueMax;
     return e;
+}
+
+Schedule streamSchedule(NodeGainCache& gains, const wire::SetFovea& fovea) {
+    const Store& store = gains.store();
+    // A node's envelope as published (the stored fields, the stream's and the fovea's) and
+    // its topic, the stream's name.
+    wire::NodeEnvelope sample = storedNodeEnvelope(store, store.layout().keyOf(0));
+    sample.stream = fovea.stream;
+    sample.foveaCentre = fovea.centre;
+    sample.foveaSize = fovea.size;
+    sample.scheme = fovea.scheme;
+    sample.pixelMm = fovea.pixelMm;
+    wire::EnvelopeWriter writer;
+    ScheduleOptions options;
+    options.nodeOverheadBytes =
+        static_cast<double>(fovea.stream.size() + writer.write(sample).size());
+    return makeSchedule(gains, fovea.request(), fovea.scheme, options);
 }
 
 void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic) {

@@ -37,6 +37,11 @@ struct ServerOptions {
 // publisher adds stream, sequence, epoch, iteration and fovea.
 wire::NodeEnvelope storedNodeEnvelope(const Store& store, const NodeKey& key);
 
+// The order a stream sends a fovea request's nodes in, before culling and deferral: the thesis
+// schemes' from the layout, ours from `gains` (the store's node energies), fovea-first budgeting
+// each node with its envelope and topic on the link.
+Schedule streamSchedule(NodeGainCache& gains, const wire::SetFovea& fovea);
+
 // What the server has done so far; safe to read from any thread.
 struct ServerStats {
     uint64_t controlMessages = 0; // well-formed requests handled
