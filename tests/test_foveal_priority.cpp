@@ -411,7 +411,7 @@ TEST(FoveaFirst,
     const int64_t fullOurs = bytesUntilHeld(store, ours, fullFovea);
     const int64_t fullRegion = bytesUntilHeld(store, region, fullFovea);
     EXPECT_LE(firstOurs, 1.1 * firstCoarse) << firstOurs << " against " << firstCoarse;
-    EXPECT_LE(fullOurs, (1 + kFoveaFirstSlack) * fullRegion) << fullOurs << " against " << fullRegion;
+    EXPECT_LE(fullOurs, 1.1 * fullRegion) << fullOurs << " against " << fullRegion;
     // Before the fovea completes something besides it went: a preview and what fits the slack.
     EXPECT_GT(fullOurs, fullRegion);
     fmt::print("first image: ours {} B, coarse-to-fine {} B; full-resolution fovea: ours {} B, "

@@ -67,10 +67,10 @@ fovealPriorityTerms(const Layout& layout, const FoveaRequest& request, const Spa
 
 // What fovea-first may send besides the full-resolution fovea before it is complete, as a
 // fraction of the fovea's own link bytes (preview included). The goal is "within 10% of
-// region-based's time"; half of it is kept for what bytes do not count: a paced link's burst
-// lets region-based's first 20 ms of bytes out at once, which raises the time ratio above the
-// byte ratio (docs/foveation.md).
-inline constexpr double kFoveaFirstSlack = 0.05;
+// region-based's time", and time is not bytes: a paced link lets a burst B out at once (20 ms of
+// its rate), so a slack s on W bytes costs 1 + s·W / (W − B) in time; at 30 Mbit/s on ch2
+// (B = 75 kB, W = 170 kB) that is 1 + 1.8 s (docs/foveation.md).
+inline constexpr double kFoveaFirstSlack = 0.03;
 
 // W_f (foveatedNodeSet(layout, request, options)) in foveal-priority order. Iteration 1 is the
 // preview: every average block, the one holding the fovea's centre first. Then, phase by phase
