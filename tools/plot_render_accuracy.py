@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """(Debian's python3-matplotlib, hence /usr/bin/python3.) Plots PSNR after each iteration against
 cumulative render time and bytes, and the foveal-weighted RMSE against bytes as the step curve a
-viewer sees, per scheme (region-based, coarse-to-fine, foveal-priority), from the CSV
+viewer sees, per scheme (region-based, coarse-to-fine, foveal-priority, fovea-first), from the CSV
 `fovea bench render` writes (with --per-node, a row per node: the iteration labels then mark only
 where an iteration ends). Usage: plot_render_accuracy.py CSV PNG [TITLE]"""
 import csv
@@ -17,12 +17,12 @@ def main():
     src, dst = sys.argv[1], sys.argv[2]
     title = sys.argv[3] if len(sys.argv) > 3 else ""
     rows = list(csv.DictReader(open(src)))
-    order = ["region-based", "coarse-to-fine", "foveal-priority"]
+    order = ["region-based", "coarse-to-fine", "foveal-priority", "fovea-first"]
     schemes = sorted({r["scheme"] for r in rows}, key=lambda s: order.index(s) if s in order else 9)
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.4))
     axes[1].sharey(axes[0])
     colours = {"region-based": "tab:blue", "coarse-to-fine": "tab:orange",
-               "foveal-priority": "tab:green"}
+               "foveal-priority": "tab:green", "fovea-first": "tab:red"}
     for scheme in schemes:
         rs = [r for r in rows if r["scheme"] == scheme]
         ms = [float(r["render_ms"]) for r in rs]
