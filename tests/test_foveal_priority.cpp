@@ -221,6 +221,26 @@ double errorAt(const std::vector<CurvePoint>& curve, int64_t bytes, double blank
     return e;
 }
 
+// Bytes to the first image and to the full-resolution fovea: ours against the thesis scheme
+// quickest to each (coarse-to-fine, region-based), printed.
+struct Milestones {
+    int64_t firstOurs = 0, firstCoarse = 0, fullOurs = 0, fullRegion = 0;
+};
+
+Milestones milestones(const Store& store, const Schedule& region, const Schedule& coarse,
+                      const Schedule& ours) {
+    const std::vector<NodeKey>& fullFovea = region.iterations.front();
+    Milestones m;
+    m.firstOurs = bytesUntilHeld(store, ours, ours.iterations.front());
+    m.firstCoarse = bytesUntilHeld(store, coarse, coarse.iterations.front());
+    m.fullOurs = bytesUntilHeld(store, ours, fullFovea);
+    m.fullRegion = bytesUntilHeld(store, region, fullFovea);
+    fmt::print("{}: first image after {} B (coarse-to-fine: {}), full-resolution fovea after {} "
+               "B (region-based: {})\n",
+               schemeName(ours.scheme), m.firstOurs, m.firstCoarse, m.fullOurs, m.fullRegion);
+    return m;
+}
+
 } // namespace
 
 TEST(FovealPriority, coversExactlyTheFoveatedSetParentsFirstPreviewFirst) {
@@ -352,21 +372,14 @@ TEST(FovealPriority, halfHeadCurveLiesUnderBothThesisSchemesAndTheFirstImageCome
     const Schedule ours = makeSchedule(store, head->fovea, Scheme::FovealPriority);
     expectShape(layout, head->fovea, ours, {});
     // (b) in bytes, which on a paced link is time.
-    const std::vector<NodeKey>& fullFovea = region.iterations.front();
-    const int64_t firstOurs = bytesUntilHeld(store, ours, ours.iterations.front());
-    const int64_t firstCoarse = bytesUntilHeld(store, coarse, coarse.iterations.front());
-    const int64_t fullOurs = bytesUntilHeld(store, ours, fullFovea);
-    const int64_t fullRegion = bytesUntilHeld(store, region, fullFovea);
-    EXPECT_LE(firstOurs, 1.1 * firstCoarse) << firstOurs << " against " << firstCoarse;
+    const Milestones m = milestones(store, region, coarse, ours);
+    EXPECT_LE(m.firstOurs, 1.1 * m.firstCoarse) << m.firstOurs << " against " << m.firstCoarse;
     // The full-resolution fovea within 10% of region-based's conflicts with (a) on this data
     // (docs/foveation.md): the finest fovea nodes lower the foveal-weighted error less per byte
     // than coarse-to-fine's periphery, so holding them early loses to coarse-to-fine in
     // between. We keep (a), and the fovea completes last: measured here, not asserted.
-    RecordProperty("full_resolution_fovea_bytes", static_cast<int>(fullOurs));
-    RecordProperty("region_based_full_resolution_fovea_bytes", static_cast<int>(fullRegion));
-    fmt::print("first image: ours {} B, coarse-to-fine {} B; full-resolution fovea: ours {} B, "
-               "region-based {} B\n",
-               firstOurs, firstCoarse, fullOurs, fullRegion);
+    RecordProperty("full_resolution_fovea_bytes", static_cast<int>(m.fullOurs));
+    RecordProperty("region_based_full_resolution_fovea_bytes", static_cast<int>(m.fullRegion));
 
     // (a) at every byte count where any of the three curves steps: asserted for the images each
     // scheme shows (one per iteration), reported node by node.
@@ -405,18 +418,11 @@ TEST(FoveaFirst,
     const Schedule ours = makeSchedule(store, head->fovea, Scheme::FoveaFirst);
     expectShape(store.layout(), head->fovea, ours, {});
     // (b) and (c) in bytes, which on a paced link are time.
-    const std::vector<NodeKey>& fullFovea = region.iterations.front();
-    const int64_t firstOurs = bytesUntilHeld(store, ours, ours.iterations.front());
-    const int64_t firstCoarse = bytesUntilHeld(store, coarse, coarse.iterations.front());
-    const int64_t fullOurs = bytesUntilHeld(store, ours, fullFovea);
-    const int64_t fullRegion = bytesUntilHeld(store, region, fullFovea);
-    EXPECT_LE(firstOurs, 1.1 * firstCoarse) << firstOurs << " against " << firstCoarse;
-    EXPECT_LE(fullOurs, 1.1 * fullRegion) << fullOurs << " against " << fullRegion;
+    const Milestones m = milestones(store, region, coarse, ours);
+    EXPECT_LE(m.firstOurs, 1.1 * m.firstCoarse) << m.firstOurs << " against " << m.firstCoarse;
+    EXPECT_LE(m.fullOurs, 1.1 * m.fullRegion) << m.fullOurs << " against " << m.fullRegion;
     // Before the fovea completes something besides it went: a preview and what fits the slack.
-    EXPECT_GT(fullOurs, fullRegion);
-    fmt::print("first image: ours {} B, coarse-to-fine {} B; full-resolution fovea: ours {} B, "
-               "region-based {} B\n",
-               firstOurs, firstCoarse, fullOurs, fullRegion);
+    EXPECT_GT(m.fullOurs, m.fullRegion);
 
     // (a) against region-based asserted per iteration while the fovea comes in (a preview where
     // region-based shows nothing, then as much and more); after it, and against coarse-to-fine
@@ -427,7 +433,7 @@ TEST(FoveaFirst,
             const std::vector<std::vector<CurvePoint>> curves = {
                 curveOf(s, region, false), curveOf(s, coarse, false), curveOf(s, ours, false)};
             const std::string setting = fmt::format("{} yaw {} pitch {}", preset, yaw, pitch);
-            const Dominance whileFovea = dominance(curves, 2, 0, s.blankError, fullOurs);
+            const Dominance whileFovea = dominance(curves, 2, 0, s.blankError, m.fullOurs);
             EXPECT_EQ(whileFovea.above, 0) << describe(whileFovea, setting + ", until the fovea",
                                                        Scheme::FoveaFirst, Scheme::RegionBased);
             fmt::print("{}\n{}\n",
