@@ -18,8 +18,8 @@ enum class Scheme : uint8_t {
     // foveal-weighted image error per byte, best first.
     FovealPriority = 3,
     // Ours: the same preview, then the full-resolution fovea (region-based's first iteration)
-    // complete within 10% more bytes than region-based needs for it, then foveal-priority's
-    // order for the rest (docs/foveation.md, "fovea-first").
+    // complete within 3% more link bytes than region-based needs for it (10% of its time on a
+    // paced link), then foveal-priority's order for the rest (docs/foveation.md, "fovea-first").
     FoveaFirst = 4,
 };
 inline constexpr Scheme kSchemes[] = {Scheme::RegionBased, Scheme::CoarseToFine,
