@@ -542,6 +542,14 @@ TEST(TransportSchemes, theServerSendsTheStoresOrderForOurSchemes) {
         const wire::FoveaAccepted accepted = viewer.client.setFovea(fovea, scheme);
         viewer.renderer.setFovea(store.layout(), fovea);
         EXPECT_EQ(accepted.nodesScheduled, keys.size());
+        // The full-resolution fovea's nodes: the envelopes say after how many sequences all
+        // are out.
+        const std::vector<NodeKey> fullFovea =
+            makeSchedule(store.layout(), fovea, Scheme::RegionBased).iterations.front();
+        uint64_t foveaSequences = 0;
+        for (size_t i = 0; i < keys.size(); ++i)
+            if (std::find(fullFovea.begin(), fullFovea.end(), keys[i]) != fullFovea.end())
+                foveaSequences = i + 1;
         std::vector<NodeKey> order;
         while (order.size() < keys.size()) {
             std::vector<zmq::message_t> parts;
@@ -556,6 +564,7 @@ TEST(TransportSchemes, theServerSendsTheStoresOrderForOurSchemes) {
                 {static_cast<const uint8_t*>(parts[1].data()), parts[1].size()});
             ASSERT_TRUE(e);
             EXPECT_EQ(e->scheme, scheme);
+            EXPECT_EQ(e->foveaSequences, foveaSequences);
             order.push_back(e->key);
         }
         EXPECT_EQ(order, keys);

@@ -26,9 +26,11 @@ using fovea::testing::TempDir;
 namespace {
 
 // A started server of one store on loopback tcp, wildcard ports, its notices silenced.
-std::unique_ptr<transport::Server> serveOnLoopback(const std::string& store) {
+std::unique_ptr<transport::Server> serveOnLoopback(const std::string& store,
+                                                   uint64_t bytesPerSecond = 0) {
     transport::ServerOptions o;
     o.stores = {store};
+    o.bytesPerSecond = bytesPerSecond;
     o.control = o.data = "tcp://127.0.0.1:*";
     o.log = [](std::string_view) {};
     auto server = std::make_unique<transport::Server>(std::move(o));
@@ -308,6 +310,42 @@ TEST(Culling, aCulledStreamSendsFewerBytesReachesItsMilestonesAndEndsWithin50dB)
             EXPECT_GT(s.foveaCulled, 0.0);
         }
         EXPECT_GE(psnr(a.image(), b.image()), 50.0) << tf;
+    }
+}
+
+TEST(Culling, oursReachTheFullResolutionFoveaWhenTheServerSaysItsSequencesAreIn) {
+    Ch2Fixture& f = ch2();
+    if (!f.server) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    // ct-bone culls most of the fovea's nodes. Our schemes' cuts are the server's, so without
+    // NodeEnvelope.fovea_sequences a viewer could count a culled fovea node only at the end.
+    // Paced, so that what comes after the fovea takes time.
+    const auto paced = serveOnLoopback(f.store, 200'000);
+    for (const Scheme scheme : {Scheme::FoveaFirst, Scheme::FovealPriority}) {
+        ViewSessionOptions o =
+            f.session(std::string("fovea-") + std::string(schemeName(scheme)), "ct-bone");
+        o.client.control = paced->controlEndpoint();
+        o.client.data = paced->dataEndpoint();
+        o.cull = true;
+        o.scheme = scheme;
+        ViewSession v(o);
+        v.start();
+        ASSERT_TRUE(runUntil(
+            {&v}, [&] { return v.complete(); }, 30000ms))
+            << schemeName(scheme);
+        const auto& progress = v.client().epochProgress();
+        ASSERT_TRUE(progress.has_value());
+        ASSERT_TRUE(progress->foveaSequences.has_value());
+        EXPECT_GT(*progress->foveaSequences, 0u);
+        EXPECT_LE(*progress->foveaSequences, progress->nodes);
+        if (scheme == Scheme::FoveaFirst) {
+            // The fovea comes first: its sequences are a strict prefix of the epoch's, and the
+            // viewer knows it is at full resolution before the rest has come.
+            EXPECT_LT(*progress->foveaSequences, progress->nodes);
+            const nlohmann::json r = v.summary()["requests"][0];
+            EXPECT_LT(r["full_res_fovea_ms"].get<double>(), r["complete_ms"].get<double>());
+        }
+        EXPECT_EQ(v.status().foveaFullResolution, 1.0) << schemeName(scheme);
+        EXPECT_FALSE(v.summary()["time_to_full_res_fovea_ms"].is_null()) << schemeName(scheme);
     }
 }
 

@@ -143,6 +143,9 @@ std::vector<NodeEnvelope> sampleEnvelopes() {
     out.push_back(ours);
     NodeEnvelope first = sampleEnvelope(2);
     first.scheme = Scheme::FoveaFirst;
+    first.foveaSequences = 200; // and one where the fovea is held after none: the epoch's start
+    out.push_back(first);
+    first.foveaSequences = 0;
     out.push_back(first);
     return out;
 }
@@ -356,6 +359,13 @@ TEST(Wire, outOfRangeEnvelopeFieldsAreRefusedWithAReason) {
     EXPECT_NE(refused([](NodeEnvelope& e) { e.foveaCentre[1] = -3; }).find("fovea 100 -3 75"),
               std::string::npos);
     EXPECT_NE(refused([](NodeEnvelope& e) { e.scheme = static_cast<Scheme>(7); }).find("scheme 7"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) { e.foveaSequences = 619; }).find("fovea_sequences 619"),
+              std::string::npos);
+    EXPECT_NE(refused([](NodeEnvelope& e) {
+                  e.epochNodes = 0;
+                  e.foveaSequences = 1;
+              }).find("without epoch_nodes"),
               std::string::npos);
     // What an epoch holds must hold the node: its sequence inside, its iteration ending inside.
     EXPECT_NE(refused([](NodeEnvelope& e) {

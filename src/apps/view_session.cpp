@@ -135,7 +135,8 @@ ViewSession::Request ViewSession::makeRequest(const Wanted& wanted, uint32_t epo
             r.iterationOf[key] = cutsKnown ? static_cast<int>(i + 1) : kAtEpochEnd;
     // Region-based's first iteration is exactly the fovea at full resolution with its ancestors.
     const Schedule regions = makeSchedule(layout(), wanted.request, Scheme::RegionBased);
-    if (!regions.iterations.empty()) r.fullResolution = regions.iterations.front();
+    if (!regions.iterations.empty())
+        r.fullResolution = {regions.iterations.front().begin(), regions.iterations.front().end()};
     return r;
 }
 
@@ -144,6 +145,8 @@ bool ViewSession::culled(const Request& r, const NodeKey& key) const {
     if (!progress || progress->epoch != r.epoch || client_.holds(key)) return false;
     const auto it = r.iterationOf.find(key);
     if (it == r.iterationOf.end()) return false;
+    // The server tells how far the fovea's nodes go, whatever order it sends them in.
+    if (progress->foveaDone() && r.fullResolution.count(key)) return true;
     return it->second == kAtEpochEnd ? progress->complete()
                                      : it->second <= progress->iterationsDone();
 }
@@ -219,7 +222,7 @@ void ViewSession::noteMilestones() {
     Request& r = requests_.back();
     const double ms = msSince(r.sent);
     // A node of the fovea's schedule that never came is culled once its iteration is done.
-    const auto allArrived = [&](const std::vector<NodeKey>& keys) {
+    const auto allArrived = [&](const auto& keys) {
         return std::all_of(keys.begin(), keys.end(),
                            [&](const NodeKey& k) { return arrived(r, k); });
     };

@@ -11,6 +11,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -108,7 +109,9 @@ private:
         uint64_t scheduled = 0;
         Clock::time_point sent;
         uint64_t bytesAtStart = 0;
-        std::vector<NodeKey> firstImage, fullResolution, all;
+        std::vector<NodeKey> firstImage, all;
+        std::set<NodeKey> fullResolution; // looked up: the server says when it is done
+
         // Each node's iteration in the schedule as the server makes it (deferral included), to
         // tell a culled node from a late one, or kAtEpochEnd where only the server knows the
         // cuts; cleared once the request is done with.

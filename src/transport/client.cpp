@@ -410,6 +410,7 @@ void Client::noteProgress(const wire::NodeEnvelope& e) {
         progress_->nodes = e.epochNodes;
         progress_->pixelMm = e.pixelMm;
         progress_->through = e.epochFirstSequence;
+        progress_->foveaSequences = e.foveaSequences;
     }
     progress_->iterationLast[e.iteration] = e.iterationLastSequence;
     EpochProgress& p = *progress_;

@@ -71,7 +71,13 @@ struct EpochProgress {
     double pixelMm = 0;                    // the epoch's deferral (SetFovea.pixel_mm)
     uint64_t through = 0;                  // every sequence first .. through - 1 has arrived
     std::map<int, uint64_t> iterationLast; // per iteration seen, its last sequence
+    std::optional<uint64_t>
+        foveaSequences; // NodeEnvelope.fovea_sequences, when the server gives it
     bool complete() const { return through >= firstSequence + nodes; }
+    // Every sequence the full-resolution fovea needs has arrived (false when not given).
+    bool foveaDone() const {
+        return complete() || (foveaSequences && through >= firstSequence + *foveaSequences);
+    }
     // The largest n such that iterations 1 .. n have all arrived (iterations are sent in order;
     // one with no envelope lies before a later one that is done). Every one when complete.
     int iterationsDone() const;

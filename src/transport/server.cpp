@@ -104,10 +104,12 @@ struct Server::Stream {
     size_t volume = 0;
     uint32_t epoch = 0;
     std::vector<wire::SetFovea> foveas; // by epoch - 1: what each epoch's nodes were sent for
-    // By epoch - 1: its sequences first .. first + nodes - 1, and where each iteration ends.
+    // By epoch - 1: its sequences first .. first + nodes - 1, where each iteration ends, and
+    // how many of them hold the full-resolution fovea.
     struct Plan {
         uint64_t first = 0, nodes = 0;
         std::vector<uint64_t> iterationLast; // by iteration - 1
+        uint64_t foveaSequences = 0;
     };
     std::vector<Plan> plans;
     std::vector<Sent> sent;         // by sequence: what went out, to send it again alike
@@ -128,15 +130,18 @@ struct Server::Stream {
         if (!resendQueued.emplace(sequence, topic).second) return;
         resends.push_back({sequence, topic});
     }
-    // The new epoch's nodes not yet published, in schedule order, and its Plan.
-    void plan(const Schedule& schedule, const Layout& layout) {
+    // The new epoch's nodes not yet published, in schedule order, and its Plan. `fovea`: the
+    // full-resolution fovea's nodes (region-based's first iteration), culled or not.
+    void plan(const Schedule& schedule, const Layout& layout, const std::vector<NodeKey>& fovea) {
         Plan& p = plans.emplace_back();
         p.first = sent.size();
+        const std::set<NodeKey> wanted(fovea.begin(), fovea.end());
         for (size_t i = 0; i < schedule.iterations.size(); ++i) {
             for (const NodeKey& key : schedule.iterations[i]) {
                 const int64_t node = layout.indexOf(key);
-                if (!published[static_cast<size_t>(node)])
-                    fresh.push_back({node, static_cast<uint16_t>(i + 1)});
+                if (published[static_cast<size_t>(node)]) continue;
+                fresh.push_back({node, static_cast<uint16_t>(i + 1)});
+                if (wanted.count(key)) p.foveaSequences = fresh.size();
             }
             // An iteration that adds nothing ends where the one before did.
             p.iterationLast.push_back(p.first + std::max<uint64_t>(fresh.size(), 1) - 1);
@@ -378,7 +383,9 @@ void Server::handle(const zmq::message_t& peer, std::span<const uint8_t> bytes) 
             shapeSchedule(schedule, stores_[s->volume], needsOf(*set, stores_[s->volume]));
         stats_.nodesCulled += static_cast<uint64_t>(shape.culled);
         stats_.nodesDeferred += static_cast<uint64_t>(shape.deferred);
-        s->plan(schedule, layout);
+        const Schedule regions = makeSchedule(layout, set->request(), Scheme::RegionBased);
+        s->plan(schedule, layout,
+                regions.iterations.empty() ? std::vector<NodeKey>{} : regions.iterations.front());
         return reply(peer, id,
                      wire::FoveaAccepted{s->name, s->epoch, s->sent.size(), s->fresh.size()});
     }
@@ -502,6 +509,7 @@ void Server::publish(Stream& stream, uint64_t sequence, const std::string& topic
     e.epochFirstSequence = plan.first;
     e.epochNodes = plan.nodes;
     e.iterationLastSequence = plan.iterationLast[sent.iteration - 1];
+    e.foveaSequences = plan.foveaSequences;
     const std::span<const uint8_t> envelope = envelopes_.write(e);
     const std::span<const uint8_t> code = store.code(sent.node);
     zmq::message_t payload(const_cast<uint8_t*>(code.data()), code.size(), keepMapped, nullptr);

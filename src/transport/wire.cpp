@@ -360,6 +360,11 @@ bool check(const Refuse& refuse, const NodeEnvelope& e) {
         if (e.iterationLastSequence < e.sequence || e.iterationLastSequence - first >= e.epochNodes)
             return refuse("iteration_last_sequence {}: not from sequence {} to the epoch's end",
                           e.iterationLastSequence, e.sequence);
+        if (e.foveaSequences && *e.foveaSequences > e.epochNodes)
+            return refuse("fovea_sequences {}: more than the epoch's {} nodes", *e.foveaSequences,
+                          e.epochNodes);
+    } else if (e.foveaSequences) {
+        return refuse("fovea_sequences {} without epoch_nodes", *e.foveaSequences);
     }
     if (!(e.pixelMm >= 0 && e.pixelMm <= kMaxPixelMm))
         return refuse("pixel_mm {}: must be 0 to {}", e.pixelMm, kMaxPixelMm);
@@ -576,6 +581,7 @@ void read(const fb::NodeEnvelope& in, NodeEnvelope& out) {
     out.epochNodes = in.epoch_nodes();
     out.iterationLastSequence = in.iteration_last_sequence();
     out.pixelMm = in.pixel_mm();
+    if (const auto fovea = in.fovea_sequences()) out.foveaSequences = *fovea;
 }
 
 // ---- structs -> FlatBuffers ----
@@ -753,6 +759,7 @@ void write(Builder& b, const NodeEnvelope& e) {
     t.add_epoch_first_sequence(e.epochFirstSequence);
     t.add_epoch_nodes(e.epochNodes);
     t.add_iteration_last_sequence(e.iterationLastSequence);
+    if (e.foveaSequences) t.add_fovea_sequences(*e.foveaSequences);
     t.add_pixel_mm(e.pixelMm);
     t.add_stream(stream);
     t.add_epoch(e.epoch);

@@ -205,6 +205,9 @@ struct NodeEnvelope {
     uint64_t epochFirstSequence = 0;
     uint64_t epochNodes = 0;
     uint64_t iterationLastSequence = 0;
+    // Once sequences epochFirstSequence .. + foveaSequences - 1 have all arrived, the fovea is at
+    // full resolution (its nodes held or culled). Not given: a sender before the field.
+    std::optional<uint64_t> foveaSequences;
     double pixelMm = 0; // the epoch's SetFovea.pixelMm
     bool operator==(const NodeEnvelope&) const = default;
 };
