@@ -441,7 +441,7 @@ TEST(ShearWarp, phantomRendersMatchTheirPinnedChecksums) {
     const Golden goldens[] = {
         {"marschner-lobb:41", "", 30, 20, 0x32e8ba1b6d7cf651},
         {"shepp-logan:48", "", -60, 35, 0xdba74236d7d3b3c1},
-        {"shepp-logan:48", "mri-skin", 30, 20, 0x47deb3d9f525a299},
+        {"shepp-logan:48", "mri-skin", 30, 20, 0xccf2a93eacecff79}, // 7 + 7-bit normals
     };
     for (const Golden& g : goldens) {
         const Volume v = readAll(*makePhantom(parsePhantomSpec(g.phantom)));

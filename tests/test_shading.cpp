@@ -194,6 +194,26 @@ TEST(Shading, normalsEncodeToWithinAFewDegrees) {
     EXPECT_EQ(decodeNormal(0)[0], 0.0);
 }
 
+TEST(Shading, everyDirectionEncodesToACodeOfTheShadingTable) {
+    // The renderers index a table of kNormalCodes entries by the code: every direction must land
+    // inside it, and (7 + 7 bits) within a couple of degrees of where it points.
+    double worst = 1;
+    for (int a = 0; a < 90; ++a)
+        for (int b = 0; b <= 45; ++b) {
+            const double phi = a * 4 * 3.14159265 / 180, theta = b * 4 * 3.14159265 / 180;
+            const double n[3] = {std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi),
+                                 std::cos(theta)};
+            const uint16_t code = encodeNormal(n[0], n[1], n[2]);
+            ASSERT_LT(code, kNormalCodes) << phi << " " << theta;
+            ASSERT_NE(code, 0) << phi << " " << theta;
+            const std::array<double, 3> d = decodeNormal(code);
+            worst = std::min(worst, d[0] * n[0] + d[1] * n[1] + d[2] * n[2]);
+        }
+    std::printf("worst normal error over the sweep: %.2f degrees\n",
+                std::acos(std::min(1.0, worst)) * 180 / 3.14159265);
+    EXPECT_GT(worst, std::cos(2.0 * 3.14159265 / 180));
+}
+
 TEST(Shading, jsonKeyIsABooleanAndPresetsSayWhoShades) {
     EXPECT_TRUE(
         parseTransferFunctionJson(R"({"shading": true, "points": [[0, 1, 1, 1, 1]]})", "a.json")

@@ -28,11 +28,13 @@ inline uint16_t encodeFloat(float x, float y, float z) {
         px = (1 - std::fabs(py)) * (ox < 0 ? -1.0f : 1.0f);
         py = (1 - std::fabs(ox)) * (py < 0 ? -1.0f : 1.0f);
     }
+    // p in [-1, 1] to 1 .. kNormalAxisSteps, p = 0 exactly in the middle.
+    constexpr float half = (kNormalAxisSteps - 1) / 2.0f;
     const auto q = [](float p) {
-        return static_cast<uint16_t>(std::clamp(static_cast<int>((p + 1) * 127 + 0.5f), 0, 254) +
-                                     1);
+        return static_cast<uint16_t>(
+            std::clamp(static_cast<int>((p + 1) * half + 0.5f), 0, kNormalAxisSteps - 1) + 1);
     };
-    return static_cast<uint16_t>(q(px) << 8 | q(py));
+    return static_cast<uint16_t>(q(px) << kNormalAxisBits | q(py));
 }
 
 } // namespace
@@ -42,9 +44,10 @@ uint16_t encodeNormal(double x, double y, double z) {
 }
 
 std::array<double, 3> decodeNormal(uint16_t code) {
-    const int qx = code >> 8, qy = code & 255;
-    if (qx == 0 || qy == 0) return {0, 0, 0};
-    double px = (qx - 1) / 127.0 - 1, py = (qy - 1) / 127.0 - 1;
+    const int qx = code >> kNormalAxisBits, qy = code & kNormalAxisSteps;
+    if (qx == 0 || qy == 0 || qx > kNormalAxisSteps) return {0, 0, 0};
+    constexpr double half = (kNormalAxisSteps - 1) / 2.0;
+    double px = (qx - 1) / half - 1, py = (qy - 1) / half - 1;
     const double z = 1 - std::fabs(px) - std::fabs(py);
     if (z < 0) {
         const double ox = px;

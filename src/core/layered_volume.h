@@ -26,7 +26,14 @@ struct Tile {
     std::vector<uint16_t> normals;
 };
 
-// Normals are stored octahedral-encoded in 8 + 8 bits; 0 marks a zero gradient (unshaded).
+// Normals are stored octahedral-encoded, kNormalAxisBits per coordinate (code = qx << bits |
+// qy, each q in 1 .. kNormalAxisSteps); 0 marks a zero gradient (unshaded). The renderers' shading
+// tables have one entry per code, so the bits set their size: 7 + 7 bits (VolPack uses 13) make
+// the table a quarter of 8 + 8 bits', shaded frames a little faster and images no less close to
+// the ray-cast truth (docs/rendering.md, Speed).
+inline constexpr int kNormalAxisBits = 7;
+inline constexpr int kNormalAxisSteps = (1 << kNormalAxisBits) - 1;
+inline constexpr uint32_t kNormalCodes = 1u << (2 * kNormalAxisBits);
 uint16_t encodeNormal(double x, double y, double z);
 // The unit vector a code stands for; (0, 0, 0) for code 0.
 std::array<double, 3> decodeNormal(uint16_t code);

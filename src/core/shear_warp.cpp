@@ -45,8 +45,10 @@ template <typename T> void giveBuffer(std::vector<T>& v) {
 // Per normal code: the factor on the colour, then the specular term, for the light and inverse
 // squared spacing in `key` (lx, ly, lz over the spacing; 1 / spacing²). Code 0 (no gradient) and
 // codes decodeNormal refuses leave the colour as it is. The last table is kept: successive frames
-// of one view (progressive updates) light alike, and 512 KiB made afresh per frame cost more
-// than many a progressive update.
+// of one view (progressive updates) light alike, and a table made afresh per frame costs more
+// than many a progressive update. Two floats a code: 128 KiB for 7 + 7-bit codes (8 + 8 bits' 512
+// KiB made shaded frames 2% slower); packing both into 16-bit fixed point was no faster by the
+// clock and costs two conversions per sample (docs/rendering.md, Speed).
 std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 6>& key) {
     static std::mutex mutex;
     static std::array<float, 6> lastKey{};
@@ -55,15 +57,16 @@ std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 
         const std::lock_guard lock(mutex);
         if (last && lastKey == key) return last;
     }
-    auto table = std::make_shared<std::vector<float>>(2 * 65536, 0.0f);
+    auto table = std::make_shared<std::vector<float>>(2 * kNormalCodes, 0.0f);
     std::vector<float>& t = *table;
-    for (size_t c = 0; c < 65536; ++c) t[2 * c] = 1.0f;
+    for (size_t c = 0; c < kNormalCodes; ++c) t[2 * c] = 1.0f;
     const auto [lx, ly, lz, wx, wy, wz] = key;
-    for (int qx = 1; qx < 256; ++qx) {
-        const float ox = static_cast<float>(qx - 1) / 127 - 1;
-        float* row = t.data() + 2 * (qx << 8);
-        for (int qy = 1; qy < 256; ++qy) {
-            const float oy = static_cast<float>(qy - 1) / 127 - 1;
+    constexpr float half = (kNormalAxisSteps - 1) / 2.0f;
+    for (int qx = 1; qx <= kNormalAxisSteps; ++qx) {
+        const float ox = static_cast<float>(qx - 1) / half - 1;
+        float* row = t.data() + 2 * (qx << kNormalAxisBits);
+        for (int qy = 1; qy <= kNormalAxisSteps; ++qy) {
+            const float oy = static_cast<float>(qy - 1) / half - 1;
             const float z = 1 - std::fabs(ox) - std::fabs(oy);
             const bool fold = z < 0;
             const float x = fold ? (1 - std::fabs(oy)) * (ox < 0 ? -1.0f : 1.0f) : ox;
@@ -255,7 +258,7 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             for (double& c : l) c /= len;
             // |n·l| for every code, n in mm: the octahedral vector (decodeNormal before its
             // normalization, which cancels) over the spacing. In float and without branches, so
-            // that the 65536 entries cost little when the view changes.
+            // that the kNormalCodes entries cost little when the view changes.
             const std::array<float, 6> key = {
                 static_cast<float>(l[0] / sp[0]),        static_cast<float>(l[1] / sp[1]),
                 static_cast<float>(l[2] / sp[2]),        static_cast<float>(1 / (sp[0] * sp[0])),
