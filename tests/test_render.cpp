@@ -14,9 +14,12 @@
 #include "test_util.h"
 
 #include <cmath>
+#include <cstring>
 #include <functional>
 #include <gtest/gtest.h>
+#include <memory>
 #include <string>
+#include <vector>
 
 using namespace fovea;
 using fovea::testing::exact;
@@ -154,6 +157,98 @@ TEST(Progressive, earlyTerminationAndOcclusionMoveAPixelByAtMostTheThreshold) {
             // Not vacuous: rays did stop early.
             EXPECT_LT(samples, exactSamples) << schemeName(scheme) << ", threshold " << threshold;
         }
+}
+
+namespace {
+
+// Bit for bit, not within a tolerance.
+bool sameBits(const Image& a, const Image& b) {
+    return a.width() == b.width() && a.height() == b.height() &&
+           std::memcmp(a.pixels().data(), b.pixels().data(), a.pixels().size_bytes()) == 0;
+}
+
+} // namespace
+
+TEST(Progressive, threadsChangeNoBitOfAnyIterationNorOfAFullFrame) {
+    // Work shared over threads is split by rows, brick slices or mask rows, never by which
+    // thread runs it, so 2 or 3 threads give one thread's bits, with early termination and
+    // occlusion on. Checkered cubes (rays do stop), shaded and not, both schemes, views along
+    // each principal axis. Each renderer has a held volume of its own, so that each makes its
+    // own bricks and brick masks (the last ones are kept for a frame of the same volume).
+    Volume cubes = fovea::testing::seededVolume({120, 110, 100}, VoxelType::U8, 7);
+    size_t at = 0;
+    for (int64_t z = 0; z < 100; ++z)
+        for (int64_t y = 0; y < 110; ++y)
+            for (int64_t x = 0; x < 120; ++x)
+                cubes.voxels[at++] = ((x >> 2) + (y >> 2) + (z >> 2)) % 2 * 255;
+    auto p = prepare(cubes, Transform::Lifting, LayoutParams{4, 8, -1});
+    const Store store = Store::open(p->path);
+    const FoveaRequest fovea{{60, 55, 40}, 10};
+    constexpr int kRuns = 3; // threads 1, 2, 3
+    int partial = 0;         // updates that redid only some rays
+    for (Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine})
+        for (bool shading : {false, true})
+            for (const auto& [yaw, pitch] : {std::pair{30.0, 20.0}, {110.0, 15.0}, {20.0, 75.0}}) {
+                TransferFunction tf = testTf();
+                tf.shading = shading;
+                const View view = makeView(yaw, pitch, 96, 80);
+                std::vector<LayeredVolume> volumes;
+                std::vector<std::unique_ptr<NodeCache>> caches;
+                std::vector<std::unique_ptr<ProgressiveRenderer>> renderers;
+                for (int r = 0; r < kRuns; ++r) {
+                    RenderOptions options;
+                    options.threads = r + 1;
+                    volumes.push_back(makeLayeredVolume(store));
+                    caches.push_back(std::make_unique<NodeCache>(store));
+                    renderers.push_back(std::make_unique<ProgressiveRenderer>(tf, view, options));
+                    renderers.back()->setFovea(store.layout(), fovea);
+                }
+                const std::string what = std::string(schemeName(scheme)) +
+                                         (shading ? ", shaded" : "") + ", yaw " +
+                                         std::to_string(yaw) + " pitch " + std::to_string(pitch);
+                int iteration = 0;
+                for (const auto& keys : makeSchedule(store.layout(), fovea, scheme).iterations) {
+                    ++iteration;
+                    for (int r = 0; r < kRuns; ++r) {
+                        for (const NodeKey& key : keys)
+                            caches[static_cast<size_t>(r)]->insertFromStore(
+                                store, key, &volumes[static_cast<size_t>(r)]);
+                        renderers[static_cast<size_t>(r)]->update(volumes[static_cast<size_t>(r)]);
+                    }
+                    const ProgressiveRenderer& one = *renderers[0];
+                    if (one.lastUpdate().partsRendered > 0 &&
+                        one.lastUpdate().render.rays <
+                            static_cast<int64_t>(one.image().pixels().size()))
+                        ++partial;
+                    for (int r = 1; r < kRuns; ++r) {
+                        const ProgressiveRenderer& many = *renderers[static_cast<size_t>(r)];
+                        EXPECT_TRUE(sameBits(one.image(), many.image()))
+                            << what << ", iteration " << iteration << ", threads " << r + 1;
+                        // The same work, too: the same rays, steps and samples.
+                        EXPECT_EQ(one.lastUpdate().render.rays, many.lastUpdate().render.rays);
+                        EXPECT_EQ(one.lastUpdate().render.samples,
+                                  many.lastUpdate().render.samples);
+                        EXPECT_EQ(one.lastUpdate().render.steps, many.lastUpdate().render.steps);
+                        EXPECT_EQ(one.lastUpdate().shellRedone, many.lastUpdate().shellRedone);
+                    }
+                }
+                // A full frame of the held volume, each from its own volume.
+                std::vector<Image> frames;
+                for (int r = 0; r < kRuns; ++r) {
+                    RenderOptions options;
+                    options.threads = r + 1;
+                    frames.push_back(
+                        renderShearWarp(volumes[static_cast<size_t>(r)], tf, view, options));
+                }
+                double alpha = 0;
+                for (const Rgba& px : frames[0].pixels()) alpha += px.a;
+                EXPECT_GT(alpha, 100.0) << what;
+                for (int r = 1; r < kRuns; ++r)
+                    EXPECT_TRUE(sameBits(frames[0], frames[static_cast<size_t>(r)]))
+                        << what << ", full frame, threads " << r + 1;
+            }
+    // Not only whole renders: partial updates (rays of a mask) were compared too.
+    EXPECT_GT(partial, 4);
 }
 
 TEST(ShearWarp, everyNodeOfLosslessStoreRendersAsTheOriginalVolume) {

@@ -1,6 +1,7 @@
 #include "layered_volume.h"
 
 #include "error.h"
+#include "parallel.h"
 
 #include <algorithm>
 #include <atomic>
@@ -197,29 +198,33 @@ void LayeredVolume::revert(const Tile& tile, std::shared_ptr<const Tile> coarser
     });
 }
 
-const std::vector<uint32_t>& LayeredVolume::brickBins() const {
+const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
     const std::lock_guard lock(bricksLock_.mutex);
     if (!dirtyCells_.empty()) {
-        updateBricks();
+        // Each brick once, however many of the cells it reads changed.
+        if (++brickStamp_ == 0) {
+            std::fill(brickStamps_.begin(), brickStamps_.end(), 0);
+            brickStamp_ = 1;
+        }
+        if (brickStamps_.size() != brickBins_.size()) brickStamps_.assign(brickBins_.size(), 0);
+        // A handful of changed cells is not worth a thread.
+        const int shares = dirtyCells_.size() < 8 ? 1 : std::clamp(threads, 1, 64);
+        onThreads(shares, [&](int share) { updateBricks(share, shares); });
         for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
         dirtyCells_.clear();
     }
     return brickBins_;
 }
 
-void LayeredVolume::updateBricks() const {
+void LayeredVolume::updateBricks(int share, int shares) const {
     constexpr int64_t side = int64_t{1} << kBrickShift;
     const Dims& dims = layout_.dims();
     const int perCell = cellShift_ - kBrickShift; // bricks per cell: 2^perCell per axis
     Dims bEnd{};
     for (int a = 0; a < 3; ++a)
         bEnd[a] = std::min(brickGrid_[a], (dims[a] + side - 1) >> kBrickShift);
-    // Each brick once, however many of the cells it reads changed.
-    if (++brickStamp_ == 0) {
-        std::fill(brickStamps_.begin(), brickStamps_.end(), 0);
-        brickStamp_ = 1;
-    }
-    if (brickStamps_.size() != brickBins_.size()) brickStamps_.assign(brickBins_.size(), 0);
+    // The first of this share's slices at or after z.
+    auto firstOfShare = [&](int64_t z) { return z + ((share - z) % shares + shares) % shares; };
     constexpr float inf = std::numeric_limits<float>::infinity();
     const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
     for (int64_t cell : dirtyCells_) {
@@ -271,7 +276,7 @@ void LayeredVolume::updateBricks() const {
                 }
             }
             const float* v = whole->values.data();
-            for (int64_t bz = own0[2]; bz < own1[2] && fits; ++bz)
+            for (int64_t bz = firstOfShare(own0[2]); bz < own1[2] && fits; bz += shares)
                 for (int64_t by = own0[1]; by < own1[1]; ++by)
                     for (int64_t bx = own0[0]; bx < own1[0]; ++bx) {
                         const size_t idx =
@@ -294,7 +299,7 @@ void LayeredVolume::updateBricks() const {
                                               << 16;
                     }
         }
-        for (int64_t bz = b0[2]; bz < b1[2]; ++bz)
+        for (int64_t bz = firstOfShare(b0[2]); bz < b1[2]; bz += shares)
             for (int64_t by = b0[1]; by < b1[1]; ++by)
                 for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
                     const size_t idx =

@@ -71,8 +71,9 @@ public:
     const Dims& brickGrid() const { return brickGrid_; }
     // Brought up to date here, not at place(): a store's load places every layer over the
     // whole volume in turn, and only the last one's bricks are ever read. Safe to call from
-    // renders in parallel (not while tiles are being placed).
-    const std::vector<uint32_t>& brickBins() const;
+    // renders in parallel (not while tiles are being placed). The bricks to redo are shared
+    // over `threads` threads (by brick slice along z: each brick's bins are one thread's).
+    const std::vector<uint32_t>& brickBins(int threads = 1) const;
 
     // Holds `tile` where it is finer than what each cell of its footprint holds now.
     void place(std::shared_ptr<const Tile> tile);
@@ -114,8 +115,9 @@ private:
     // Walks the cells of `footprint`'s region; where replace(cell) changed the cell's tile it
     // bumps the cell's generation and marks its bricks for recomputation.
     template <typename Replace> void replaceCells(const Tile& footprint, const Replace& replace);
-    // Recomputes the bricks whose reads fall in the cells placed since the last time.
-    void updateBricks() const;
+    // Recomputes the bricks whose reads fall in the cells placed since the last time, of the
+    // brick slices z = share, share + shares, ...
+    void updateBricks(int share, int shares) const;
 
     Layout layout_;
     VolumeInfo info_;

@@ -1,5 +1,7 @@
 #include "progressive.h"
 
+#include "parallel.h"
+
 #include <algorithm>
 #include <cassert>
 
@@ -184,38 +186,74 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     const std::vector<int32_t>* noStops = nullptr;
     masks_.resize(parts);
     for (RayMask& mask : masks_) mask.reset(sw.intermediateWidth(), sw.intermediateHeight());
-    if (!all_)
-        for (int i = 0; i <= L; ++i) {
-            const size_t p = static_cast<size_t>(i);
-            const Box s = sw.voxelsRead(samples_[p]);
-            RayMask& mask = masks_[p];
-            const Box skip = i < L ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
-            for (const Box& changed : changed_) {
-                if (!intersects(changed, s)) continue;
-                const Box read = intersection(changed, s);
-                if (i < L && inside(read, skip)) continue;
-                const std::vector<int32_t>* stops = occlude ? &stops_[p] : noStops;
-                if (i < L)
-                    eachBoxOfDifference(read, skip,
-                                        [&](const Box& b) { sw.markReads(b, mask, stops); });
-                else
-                    sw.markReads(read, mask, stops);
-            }
-            dirty[p] = mask.any ? 1 : 0;
+    const int threads = std::clamp(options_.threads, 1, 64);
+    // Marks part i's rays of the rows of `share`; whether it marked any.
+    auto markPart = [&](int i, const RowShare& share) {
+        const size_t p = static_cast<size_t>(i);
+        const Box s = sw.voxelsRead(samples_[p]);
+        RayMask& mask = masks_[p];
+        const Box skip = i < L ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
+        bool marked = false;
+        for (const Box& changed : changed_) {
+            if (!intersects(changed, s)) continue;
+            const Box read = intersection(changed, s);
+            if (i < L && inside(read, skip)) continue;
+            const std::vector<int32_t>* stops = occlude ? &stops_[p] : noStops;
+            if (i < L)
+                eachBoxOfDifference(read, skip, [&](const Box& b) {
+                    marked |= sw.markReads(b, mask, stops, share);
+                });
+            else
+                marked |= sw.markReads(read, mask, stops, share);
         }
+        return marked;
+    };
+    if (!all_ && threads == 1) {
+        for (int i = 0; i <= L; ++i) {
+            markPart(i, {});
+            dirty[static_cast<size_t>(i)] = masks_[static_cast<size_t>(i)].any ? 1 : 0;
+        }
+    } else if (!all_) {
+        // Each thread marks its bands of rows of every part.
+        std::vector<uint8_t> marked(static_cast<size_t>(threads) * parts, 0);
+        onThreads(threads, [&](int t) {
+            for (int i = 0; i <= L; ++i)
+                marked[static_cast<size_t>(t) * parts + static_cast<size_t>(i)] =
+                    markPart(i, RowShare{t, threads}) ? 1 : 0;
+        });
+        for (size_t p = 0; p < parts; ++p) {
+            for (int t = 0; t < threads; ++t)
+                dirty[p] |= marked[static_cast<size_t>(t) * parts + p];
+            masks_[p].any = dirty[p] != 0;
+        }
+    }
 
     if (all_) {
         // Keep the images' memory (first touches of fresh pages are slow): clear them instead.
         front_.resize(parts);
         back_.resize(parts);
+        std::vector<Image*> kept;
         for (size_t p = 0; p < parts; ++p)
             for (Image* im : {&front_[p], &back_[p]}) {
                 if (im->width() == sw.intermediateWidth() &&
                     im->height() == sw.intermediateHeight())
-                    im->clear();
+                    kept.push_back(im);
                 else
                     *im = Image();
             }
+        if (threads == 1) {
+            for (Image* im : kept) im->clear();
+        } else {
+            onThreads(threads, [&](int t) {
+                RowShare{t, threads}.forRuns(0, h, [&](int64_t v0, int64_t v1) {
+                    for (Image* im : kept) {
+                        const auto px = im->pixels().subspan(static_cast<size_t>(v0) * w,
+                                                             static_cast<size_t>(v1 - v0) * w);
+                        std::fill(px.begin(), px.end(), Rgba{});
+                    }
+                });
+            });
+        }
     }
     stats_ = {};
     stats_.partsTotal = 2 * L + 1;
@@ -297,6 +335,40 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     // update only over the window of the rays redone (pixel by pixel the same operations, so
     // the same image), and only the view's pixels that read it are warped again.
     const bool mip = sw.mode() == RenderMode::Mip;
+    std::vector<size_t> shown; // the shells with samples, inside out
+    for (int i = L - 1; i >= 0; --i)
+        if (!sameBox(samples_[static_cast<size_t>(i) + 1], samples_[static_cast<size_t>(i)]))
+            shown.push_back(static_cast<size_t>(i));
+    // The composition of window `win`'s rows of `share`, pixel by pixel: what composeUnder,
+    // composeOver (composeMax) do image by image, the same operations in the same order.
+    auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
+        share.forRows(win.y0, win.y1, [&](int64_t row) {
+            const int v = static_cast<int>(row);
+            for (int u = win.x0; u < win.x1; ++u) {
+                Rgba c = front_[static_cast<size_t>(L)].at(u, v);
+                for (const size_t p : shown) {
+                    const Rgba& f = front_[p].at(u, v);
+                    const Rgba& b = back_[p].at(u, v);
+                    if (mip) {
+                        c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
+                             std::max(c.a, f.a)};
+                        c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
+                             std::max(c.a, b.a)};
+                    } else {
+                        c = over(over(f, c), b);
+                    }
+                }
+                composed_.at(u, v) = c;
+            }
+        });
+    };
+    if (full && threads > 1) {
+        // Rows shared over the threads, into the kept image.
+        if (composed_.width() != w || composed_.height() != h) composed_ = Image(w, h);
+        onThreads(threads, [&](int t) { composeWindow({0, 0, w, h}, RowShare{t, threads}); });
+        sw.warp(composed_, image_);
+        return image_;
+    }
     if (full) {
         composed_ = front_[static_cast<size_t>(L)];
         for (int i = L - 1; i >= 0; --i) {
@@ -337,27 +409,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         }
     }
     if (window.empty()) return image_;
-    std::vector<size_t> shown; // the shells with samples, inside out
-    for (int i = L - 1; i >= 0; --i)
-        if (!sameBox(samples_[static_cast<size_t>(i) + 1], samples_[static_cast<size_t>(i)]))
-            shown.push_back(static_cast<size_t>(i));
-    for (int v = window.y0; v < window.y1; ++v)
-        for (int u = window.x0; u < window.x1; ++u) {
-            Rgba c = front_[static_cast<size_t>(L)].at(u, v);
-            for (const size_t p : shown) {
-                const Rgba& f = front_[p].at(u, v);
-                const Rgba& b = back_[p].at(u, v);
-                if (mip) {
-                    c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
-                         std::max(c.a, f.a)};
-                    c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
-                         std::max(c.a, b.a)};
-                } else {
-                    c = over(over(f, c), b);
-                }
-            }
-            composed_.at(u, v) = c;
-        }
+    if (threads == 1)
+        composeWindow(window, {});
+    else
+        onThreads(threads, [&](int t) { composeWindow(window, RowShare{t, threads}); });
     sw.warp(composed_, image_, &window);
     return image_;
 }

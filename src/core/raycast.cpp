@@ -1,15 +1,13 @@
 #include "raycast.h"
 
 #include "error.h"
+#include "parallel.h"
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <limits>
-#include <system_error>
-#include <thread>
 #include <utility>
 #include <vector>
 
@@ -23,29 +21,6 @@ constexpr int64_t kBrick = int64_t{1} << kBrickShift;
 // Samples a hair outside the box are rounding, not misses: an axis-aligned ray through a face
 // must not lose its samples to a direction component of 1e-17.
 constexpr double kDomainSlack = 1e-9;
-
-// Runs body(i) for i in [0, count) on up to `threads` threads, handing out indices one by one so
-// that uneven rows (a head's outline) keep every thread busy.
-template <typename Body> void parallelFor(int64_t count, int threads, const Body& body) {
-    const int n = static_cast<int>(std::clamp<int64_t>(threads, 1, std::max<int64_t>(count, 1)));
-    if (n == 1) {
-        for (int64_t i = 0; i < count; ++i) body(i);
-        return;
-    }
-    std::atomic<int64_t> next{0};
-    auto work = [&] {
-        for (int64_t i = next.fetch_add(1); i < count; i = next.fetch_add(1)) body(i);
-    };
-    std::vector<std::thread> pool;
-    pool.reserve(static_cast<size_t>(n - 1));
-    try {
-        for (int t = 1; t < n; ++t) pool.emplace_back(work);
-    } catch (const std::system_error&) {
-        // Out of threads: the ones already running and this one share the rows all the same.
-    }
-    work();
-    for (std::thread& t : pool) t.join();
-}
 
 // Per brick: whether every value a trilinear sample inside it can take classifies to nothing.
 // A sample whose floor lies in the brick reads voxels up to floor + 1, hence the border voxel on

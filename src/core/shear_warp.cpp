@@ -1,6 +1,7 @@
 #include "shear_warp.h"
 
 #include "error.h"
+#include "parallel.h"
 
 #include <algorithm>
 #include <array>
@@ -47,14 +48,23 @@ template <typename T> void giveBuffer(std::vector<T>& v) {
 // codes decodeNormal refuses leave the colour as it is. The last table is kept: successive frames
 // of one view (progressive updates) light alike, and 512 KiB made afresh per frame cost more
 // than many a progressive update.
+struct ShadeCache {
+    std::mutex mutex;
+    std::array<float, 6> key{};
+    std::shared_ptr<const std::vector<float>> table;
+};
+ShadeCache& shadeCache() {
+    static ShadeCache c;
+    return c;
+}
+// The kept table if it is this key's, else null.
+std::shared_ptr<const std::vector<float>> keptShadeTable(const std::array<float, 6>& key) {
+    ShadeCache& c = shadeCache();
+    const std::lock_guard lock(c.mutex);
+    return c.table && c.key == key ? c.table : nullptr;
+}
 std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 6>& key) {
-    static std::mutex mutex;
-    static std::array<float, 6> lastKey{};
-    static std::shared_ptr<const std::vector<float>> last;
-    {
-        const std::lock_guard lock(mutex);
-        if (last && lastKey == key) return last;
-    }
+    if (auto kept = keptShadeTable(key)) return kept;
     auto table = std::make_shared<std::vector<float>>(2 * 65536, 0.0f);
     std::vector<float>& t = *table;
     for (size_t c = 0; c < 65536; ++c) t[2 * c] = 1.0f;
@@ -76,10 +86,11 @@ std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 
             row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
         }
     }
-    const std::lock_guard lock(mutex);
-    lastKey = key;
-    last = std::move(table);
-    return last;
+    ShadeCache& c = shadeCache();
+    const std::lock_guard lock(c.mutex);
+    c.key = key;
+    c.table = std::move(table);
+    return c.table;
 }
 
 // The classify table for these arguments; the last one is kept, as the shading table is:
@@ -241,36 +252,37 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
     wvx_ = comp(cam.du, 1) - comp(cam.du, 2) * sj_;
     wvy_ = comp(cam.dv, 1) - comp(cam.dv, 2) * sj_;
 
-    auto makeShadeTable = [&] {
-        // A headlight: the light comes from the viewer, so the halfway vector is the light itself.
-        if (tf.shading && tableRef_->mode() == RenderMode::EmissionAbsorption) {
-            shade_ = true;
-            const Spacing& sp = volume.info().spacing;
-            double l[3], len = 0;
-            for (int a = 0; a < 3; ++a) {
-                l[a] = cam.direction[a] * sp[a];
-                len += l[a] * l[a];
-            }
-            len = std::sqrt(len);
-            for (double& c : l) c /= len;
-            // |n·l| for every code, n in mm: the octahedral vector (decodeNormal before its
-            // normalization, which cancels) over the spacing. In float and without branches, so
-            // that the 65536 entries cost little when the view changes.
-            const std::array<float, 6> key = {
-                static_cast<float>(l[0] / sp[0]),        static_cast<float>(l[1] / sp[1]),
-                static_cast<float>(l[2] / sp[2]),        static_cast<float>(1 / (sp[0] * sp[0])),
-                static_cast<float>(1 / (sp[1] * sp[1])), static_cast<float>(1 / (sp[2] * sp[2]))};
-            shadeTableRef_ = shadeTableFor(key);
-            shadeTable_ = shadeTableRef_->data();
+    // A headlight: the light comes from the viewer, so the halfway vector is the light itself.
+    std::array<float, 6> shadeKey{};
+    if (tf.shading && tableRef_->mode() == RenderMode::EmissionAbsorption) {
+        shade_ = true;
+        const Spacing& sp = volume.info().spacing;
+        double l[3], len = 0;
+        for (int a = 0; a < 3; ++a) {
+            l[a] = cam.direction[a] * sp[a];
+            len += l[a] * l[a];
         }
-    };
-    // The shading table is made beside the bricks when a second thread may work.
-    std::thread helper;
-    try {
-        if (options.threads > 1) helper = std::thread(makeShadeTable);
-    } catch (const std::system_error&) {
+        len = std::sqrt(len);
+        for (double& c : l) c /= len;
+        // |n·l| for every code, n in mm: the octahedral vector (decodeNormal before its
+        // normalization, which cancels) over the spacing. In float and without branches, so
+        // that the 65536 entries cost little when the view changes.
+        shadeKey = {
+            static_cast<float>(l[0] / sp[0]),        static_cast<float>(l[1] / sp[1]),
+            static_cast<float>(l[2] / sp[2]),        static_cast<float>(1 / (sp[0] * sp[0])),
+            static_cast<float>(1 / (sp[1] * sp[1])), static_cast<float>(1 / (sp[2] * sp[2]))};
+        shadeTableRef_ = keptShadeTable(shadeKey);
     }
-    if (!helper.joinable()) makeShadeTable();
+    // A shading table to make is made beside the bricks when a second thread may work.
+    std::thread helper;
+    if (shade_ && !shadeTableRef_) {
+        auto makeShadeTable = [this, shadeKey] { shadeTableRef_ = shadeTableFor(shadeKey); };
+        try {
+            if (options.threads > 1) helper = std::thread(makeShadeTable);
+        } catch (const std::system_error&) {
+        }
+        if (!helper.joinable()) makeShadeTable();
+    }
 
     // The cells of the extent, in (i, j, k) order.
     const int cs = volume.cellShift();
@@ -327,35 +339,35 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
         bitStride[axis_[1]] = maskWords_ * 64;
         bitStride[axis_[2]] = brickRowsJ_ * maskWords_ * 64;
         const bool skip = options.skipEmpty;
-        const std::vector<uint32_t>& brickBins = volume.brickBins();
-        for (int64_t bz = 0; bz < bEnd[2]; ++bz)
-            for (int64_t by = 0; by < bEnd[1]; ++by) {
-                const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
-                const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
-                // Bits gather in a register while the bricks fill one word (i along x).
-                int64_t word = -1;
-                uint64_t bits = 0;
-                for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
-                    const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
-                    const int first = static_cast<int>(bins & 0xffff),
-                              last = static_cast<int>(bins >> 16);
-                    // Without branches: which bricks show follows the data, not a pattern.
-                    const bool shows =
-                        first <= last && (!skip || !tableRef_->transparentBins(first, last));
-                    const int64_t bit = bit0 + bx * bitStride[0];
-                    if (bit >> 6 != word) {
-                        if (bits) visible_[static_cast<size_t>(word)] |= bits;
-                        word = bit >> 6;
-                        bits = 0;
-                    }
-                    bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
+        const std::vector<uint32_t>& brickBins = volume.brickBins(options.threads);
+        // The bricks of row (bz, by), along x.
+        auto brickLine = [&](int64_t bz, int64_t by) {
+            const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
+            const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
+            // Bits gather in a register while the bricks fill one word (i along x).
+            int64_t word = -1;
+            uint64_t bits = 0;
+            for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
+                const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
+                const int first = static_cast<int>(bins & 0xffff),
+                          last = static_cast<int>(bins >> 16);
+                // Without branches: which bricks show follows the data, not a pattern.
+                const bool shows =
+                    first <= last && (!skip || !tableRef_->transparentBins(first, last));
+                const int64_t bit = bit0 + bx * bitStride[0];
+                if (bit >> 6 != word) {
+                    if (bits) visible_[static_cast<size_t>(word)] |= bits;
+                    word = bit >> 6;
+                    bits = 0;
                 }
-                if (bits) visible_[static_cast<size_t>(word)] |= bits;
+                bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
             }
+            if (bits) visible_[static_cast<size_t>(word)] |= bits;
+        };
         // Per brick row, the span of bits set ([lo, hi), empty when lo >= hi).
         visibleLo_.assign(brickRows, 0);
         visibleHi_.assign(brickRows, 0);
-        for (size_t r = 0; r < brickRows; ++r) {
+        auto rowSpan = [&](size_t r) {
             const uint64_t* row = visible_.data() + r * static_cast<size_t>(maskWords_);
             int64_t lo = -1, hi = -1;
             for (int64_t w = 0; w < maskWords_; ++w) {
@@ -367,10 +379,31 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                 visibleLo_[r] = lo;
                 visibleHi_[r] = hi;
             }
+        };
+        const int threads = std::clamp(options.threads, 1, 64);
+        if (threads == 1) {
+            for (int64_t bz = 0; bz < bEnd[2]; ++bz)
+                for (int64_t by = 0; by < bEnd[1]; ++by) brickLine(bz, by);
+            for (size_t r = 0; r < brickRows; ++r) rowSpan(r);
+        } else {
+            // Shared by brick slices along z, or along y where z is i: either is k or j, so a
+            // thread owns whole mask rows (words no other thread writes) and finds their spans.
+            const int keyAxis = axis_[0] == 2 ? 1 : 2;
+            const bool keyIsK = axis_[2] == keyAxis;
+            onThreads(threads, [&](int t) {
+                for (int64_t bz = 0; bz < bEnd[2]; ++bz)
+                    for (int64_t by = 0; by < bEnd[1]; ++by)
+                        if ((keyAxis == 2 ? bz : by) % threads == t) brickLine(bz, by);
+                for (size_t r = 0; r < brickRows; ++r) {
+                    const int64_t row = static_cast<int64_t>(r);
+                    if ((keyIsK ? row / brickRowsJ_ : row % brickRowsJ_) % threads == t) rowSpan(r);
+                }
+            });
         }
     }
 
     if (helper.joinable()) helper.join();
+    if (shade_) shadeTable_ = shadeTableRef_->data();
 }
 
 namespace {
@@ -1007,11 +1040,7 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     }
     // Interleaved bands of rows keep the threads' loads even (the volume is not uniform).
     std::vector<RenderStats> perThread(static_cast<size_t>(threads));
-    std::vector<std::thread> pool;
-    for (int w = 1; w < threads; ++w)
-        pool.emplace_back([&, w] { rows(w, threads, perThread[static_cast<size_t>(w)]); });
-    rows(0, threads, perThread[0]);
-    for (auto& th : pool) th.join();
+    onThreads(threads, [&](int t) { rows(t, threads, perThread[static_cast<size_t>(t)]); });
     RenderStats stats;
     for (const auto& p : perThread) stats.add(p);
     return stats;
@@ -1025,17 +1054,20 @@ void RayMask::reset(int w, int h) {
     any = false;
 }
 
-void RayMask::add(int64_t u0, int64_t u1, int64_t v0, int64_t v1) {
+bool RayMask::add(int64_t u0, int64_t u1, int64_t v0, int64_t v1, const RowShare& share) {
     u0 = std::max<int64_t>(u0, 0);
     u1 = std::min<int64_t>(u1, width);
     v0 = std::max<int64_t>(v0, 0);
     v1 = std::min<int64_t>(v1, height);
-    if (u0 >= u1 || v0 >= v1) return;
-    any = true;
-    for (int64_t v = v0; v < v1; ++v) {
+    if (u0 >= u1 || v0 >= v1) return false;
+    bool added = false;
+    share.forRows(v0, v1, [&](int64_t v) {
         uint64_t* row = bits.data() + v * words;
         for (int64_t q = u0 >> 6; q <= (u1 - 1) >> 6; ++q) row[q] |= spanBits(q * 64, u0, u1);
-    }
+        added = true;
+    });
+    if (share.whole()) any = true;
+    return added;
 }
 
 Box ShearWarp::samplesOf(const Box& voxels, bool straddling) const {
@@ -1084,13 +1116,14 @@ Box ShearWarp::voxelsUnread(const Box& inner, const Box& outer) const {
     return r;
 }
 
-void ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops) const {
+bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops,
+                          const RowShare& share) const {
     int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
     for (int a = 0; a < 3; ++a) {
         const int obj = axis_[a];
         lo[a] = std::max<int64_t>(box.origin[obj], 0);
         hi[a] = std::min(box.origin[obj] + box.size[obj], n_[a]);
-        if (lo[a] >= hi[a]) return;
+        if (lo[a] >= hi[a]) return false;
     }
     // Ray (u, v) samples slice k at i0 = u + floorI[k] and reads i0 and i0 + 1: voxel x is read
     // by u in [x - 1 - floorI[k], x - floorI[k]]. floorI is monotonic in k, so the extremes over
@@ -1100,25 +1133,26 @@ void ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
                   fiMax = std::max(floorI_[k0], floorI_[k1]);
     const int64_t fjMin = std::min(floorJ_[k0], floorJ_[k1]),
                   fjMax = std::max(floorJ_[k0], floorJ_[k1]);
-    if (!stops) {
-        rays.add(lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin);
-        return;
-    }
+    if (!stops)
+        return rays.add(lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin, share);
     // The box's first slice in traversal order.
     const int64_t first = forward_ ? lo[2] : n_[2] - hi[2];
     const int64_t ua = std::max<int64_t>(lo[0] - 1 - fiMax, 0),
                   ub = std::min<int64_t>(hi[0] - fiMin, width_);
     const int64_t va = std::max<int64_t>(lo[1] - 1 - fjMax, 0),
                   vb = std::min<int64_t>(hi[1] - fjMin, height_);
-    for (int64_t v = va; v < vb; ++v) {
+    bool marked = false;
+    share.forRows(va, vb, [&](int64_t v) {
         const int32_t* stop = stops->data() + v * width_;
         uint64_t* row = rays.bits.data() + v * rays.words;
         for (int64_t u = ua; u < ub; ++u)
             if (stop[u] >= first) {
                 row[u >> 6] |= uint64_t{1} << (u & 63);
-                rays.any = true;
+                marked = true;
             }
-    }
+    });
+    if (marked && share.whole()) rays.any = true;
+    return marked;
 }
 
 RenderStats ShearWarp::renderAll(Image& intermediate) const {
@@ -1207,13 +1241,12 @@ void ShearWarp::warp(const Image& im, Image& out, const PixelWindow* changed) co
         warpRows(im, out, 0, view_.height, changed);
         return;
     }
-    std::vector<std::thread> pool;
-    for (int t = 1; t < threads; ++t) {
-        const int y0 = view_.height * t / threads, y1 = view_.height * (t + 1) / threads;
-        pool.emplace_back([&, y0, y1] { warpRows(im, out, y0, y1, changed); });
-    }
-    warpRows(im, out, 0, view_.height / threads, changed);
-    for (auto& th : pool) th.join();
+    // Interleaved bands: the pixels a changed window redoes gather in a few rows.
+    onThreads(threads, [&](int t) {
+        RowShare{t, threads}.forRuns(0, view_.height, [&](int64_t y0, int64_t y1) {
+            warpRows(im, out, static_cast<int>(y0), static_cast<int>(y1), changed);
+        });
+    });
 }
 
 Image renderShearWarp(const LayeredVolume& volume, const TransferFunction& tf, const View& view,

@@ -2,6 +2,7 @@
 
 #include "image.h"
 #include "layered_volume.h"
+#include "parallel.h"
 #include "transfer_function.h"
 #include "view.h"
 
@@ -41,8 +42,10 @@ struct RayMask {
     bool any = false;
     // Empty, `width` x `height` (keeps the allocation).
     void reset(int w, int h);
-    // Rays [u0, u1) x [v0, v1), clipped to the image.
-    void add(int64_t u0, int64_t u1, int64_t v0, int64_t v1);
+    // Rays [u0, u1) x [v0, v1), clipped to the image, of the rows of `share`; whether it added
+    // any. Sets `any` too unless the share is one of several (they would race on it: the
+    // caller sets it from what they return).
+    bool add(int64_t u0, int64_t u1, int64_t v0, int64_t v1, const RowShare& share = {});
     const uint64_t* row(int v) const { return bits.data() + static_cast<size_t>(v) * words; }
 };
 
@@ -112,8 +115,9 @@ public:
     // voxels): a sample at (i, j) in its slice reads i, i + 1 and j, j + 1. With `stops`
     // (PartRender::stops of the part's last render) only the rays that had not stopped before
     // the box's first slice: the others would stop where they did, with the same pixels.
-    void markReads(const Box& box, RayMask& rays,
-                   const std::vector<int32_t>* stops = nullptr) const;
+    // Only rows of `share`; returns whether it marked a ray, and sets rays.any as RayMask::add.
+    bool markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops = nullptr,
+                   const RowShare& share = {}) const;
     // The whole volume into one intermediate image.
     RenderStats renderAll(Image& intermediate) const;
     // Bilinear 2D warp of an intermediate image into the view's image.
