@@ -38,6 +38,7 @@ core_sources = files(
   'node_cache.cpp',
   'shear_warp.cpp',
   'progressive.cpp',
+  'parallel.cpp',
   'foveated_render.cpp',
   'view_culling.cpp',
 )

@@ -7,11 +7,20 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <system_error>
 #include <thread>
 #include <vector>
 
 namespace fovea {
+
+namespace detail {
+// Runs body(t) for t = 1 .. n - 1 on threads kept from one call to the next (waking one costs
+// less than starting one), and returns when they are done; false, running nothing, where they
+// are busy with another caller's work or cannot be started.
+bool runOnKeptThreads(int n, const std::function<void(int)>& body,
+                      const std::function<void()>& own);
+} // namespace detail
 
 // Runs body(t) for t = 0 .. n - 1 (n clamped to [1, 64]): t = 0 on the calling thread, each other
 // on a thread of its own, and returns when all are done. Work is split by t, never by which
@@ -23,6 +32,9 @@ template <typename Body> void onThreads(int n, const Body& body) {
         body(0);
         return;
     }
+    if (detail::runOnKeptThreads(
+            n, [&body](int t) { body(t); }, [&body] { body(0); }))
+        return;
     std::vector<std::thread> pool;
     pool.reserve(static_cast<size_t>(n - 1));
     int started = 1;
