@@ -1,6 +1,6 @@
 // Progressive rendering speed on the MRI head (ch2.nii.gz padded to 256^3, the thesis's fovea
 // (100,105,75) size 50): the time of each iteration's update (render of the parts that changed,
-// composition, warp) for both schemes, one core, against rendering every node at full
+// composition, warp) for both schemes, one core (and two), against rendering every node at full
 // resolution in the same run. Targets (the rendering issue): the first region-based image (the
 // fovea at full resolution) within 5 ms, each later region-based iteration within 2 ms.
 #include "foveated_render.h"
@@ -149,10 +149,11 @@ int main(int argc, char** argv) {
     benchmark::Initialize(&argc, argv);
     benchmark::RunSpecifiedBenchmarks();
     benchmark::Shutdown();
-    std::printf("\nch2 256^3, fovea (100,105,75) size 50, 256x256, yaw 30 pitch 20, one core; "
+    std::printf("\nch2 256^3, fovea (100,105,75) size 50, 256x256, yaw 30 pitch 20, one core "
+                "unless threads:2; "
                 "fastest update per iteration (ms):\n");
     for (const auto& [name, ms] : g_best) {
-        std::printf("  %-30s", name.c_str());
+        std::printf("  %-34s", name.c_str());
         for (double m : ms) std::printf(" %8.2f", m);
         std::printf("\n");
     }

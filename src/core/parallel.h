@@ -1,9 +1,9 @@
 #pragma once
 
-// Work shared over threads (RenderOptions::threads, RaycastOptions::threads): plain std::thread
-// per call. A progressive update's phases take a fraction of a millisecond to milliseconds; a
-// thread costs ~25 us to start and join here, so each phase worth sharing gets its own threads
-// and phases that are not are left on the calling thread.
+// Work shared over threads (RenderOptions::threads, RaycastOptions::threads), with plain
+// std::thread. A progressive update shares about ten phases of 0.1 to a few ms each; starting and
+// joining a thread costs 25-70 us here, so the threads are kept between calls and woken for each
+// (parallel.cpp), and a phase too small to pay even that stays on the calling thread.
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
@@ -15,17 +15,18 @@
 namespace fovea {
 
 namespace detail {
-// Runs body(t) for t = 1 .. n - 1 on threads kept from one call to the next (waking one costs
-// less than starting one), and returns when they are done; false, running nothing, where they
-// are busy with another caller's work or cannot be started.
+// Runs own() here and body(t) for t = 1 .. n - 1 on threads kept from one call to the next,
+// and returns when all are done; false, running nothing, where they are busy with another
+// caller's work (or a call from inside one) or cannot be started. The kept threads inherit the
+// first caller's CPU affinity.
 bool runOnKeptThreads(int n, const std::function<void(int)>& body,
                       const std::function<void()>& own);
 } // namespace detail
 
 // Runs body(t) for t = 0 .. n - 1 (n clamped to [1, 64]): t = 0 on the calling thread, each other
-// on a thread of its own, and returns when all are done. Work is split by t, never by which
-// thread runs it: a thread that cannot be created leaves its t to the caller, with the same
-// result.
+// on a thread of its own (kept ones, or new ones when those are busy), and returns when all are
+// done. Work is split by t, never by which thread runs it: a thread that cannot be created
+// leaves its t to the caller, with the same result.
 template <typename Body> void onThreads(int n, const Body& body) {
     n = std::clamp(n, 1, 64);
     if (n == 1) {
