@@ -6,6 +6,7 @@
 #include "view_script.h"
 #include "view_session.h"
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fmt/core.h>
@@ -27,7 +28,8 @@ struct ViewArgs {
     std::string image = "512x512";
     double zoom = 1;
     std::string tf = "mri-grey";
-    int threads = 1;
+    // A viewer renders on every core (images are the same on any number of threads).
+    int threads = static_cast<int>(std::clamp(std::thread::hardware_concurrency(), 1u, 64u));
     int foveaIntervalMs = 100;
     double cacheMiB = 0;
     bool headless = false;
@@ -221,7 +223,8 @@ Command addViewCommand(CLI::App& fovea) {
                   "Do not send the transfer function: every node comes, transparent ones too");
     app->add_flag("--defer-subpixel", args->deferSubPixel,
                   "Send the pixel size: nodes finer than a pixel come last");
-    app->add_option("--threads", args->threads, "Render threads");
+    app->add_option("--threads", args->threads, "Render threads (default: the cores)")
+        ->capture_default_str();
     app->add_option("--fovea-interval", args->foveaIntervalMs,
                     "At most one fovea request per this many ms")
         ->capture_default_str();
