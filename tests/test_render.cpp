@@ -114,6 +114,23 @@ INSTANTIATE_TEST_SUITE_P(SchemesAndViews, ProgressiveInvariant,
                                            Case{Scheme::CoarseToFine, 0, 0},
                                            Case{Scheme::CoarseToFine, 30, 20}));
 
+namespace {
+
+// Checkered 4³ cubes of 0 and 255, 120x110x100, in a store with small blocks (k = 4): coarse
+// shells (averages of the cubes) are denser than the refined ones that replace them, so rays
+// hidden early are uncovered, and rays do stop early.
+auto prepareCheckeredCubes() {
+    Volume cubes = fovea::testing::seededVolume({120, 110, 100}, VoxelType::U8, 7);
+    size_t at = 0;
+    for (int64_t z = 0; z < 100; ++z)
+        for (int64_t y = 0; y < 110; ++y)
+            for (int64_t x = 0; x < 120; ++x)
+                cubes.voxels[at++] = ((x >> 2) + (y >> 2) + (z >> 2)) % 2 * 255;
+    return prepare(cubes, Transform::Lifting, LayoutParams{4, 8, -1});
+}
+
+} // namespace
+
 TEST(Progressive, earlyTerminationAndOcclusionMoveAPixelByAtMostTheThreshold) {
     // With early termination a part's rays stop on what the parts in front of it let through
     // (and are not cast where that is below the threshold) and are redone when those parts let
@@ -121,13 +138,7 @@ TEST(Progressive, earlyTerminationAndOcclusionMoveAPixelByAtMostTheThreshold) {
     // so the image stays within it of the exact one-pass render, after every iteration.
     // Checkered 4³ cubes of 0 and 255 and small blocks: coarse shells (averages of the cubes)
     // are denser than the refined ones that replace them, so rays hidden early are uncovered.
-    Volume cubes = fovea::testing::seededVolume({120, 110, 100}, VoxelType::U8, 7);
-    size_t at = 0;
-    for (int64_t z = 0; z < 100; ++z)
-        for (int64_t y = 0; y < 110; ++y)
-            for (int64_t x = 0; x < 120; ++x)
-                cubes.voxels[at++] = ((x >> 2) + (y >> 2) + (z >> 2)) % 2 * 255;
-    auto p = prepare(cubes, Transform::Lifting, LayoutParams{4, 8, -1});
+    auto p = prepareCheckeredCubes();
     const Store store = Store::open(p->path);
     const FoveaRequest fovea{{60, 55, 2}, 6};
     const View view = makeView(30, 20, 96, 96);
@@ -175,13 +186,7 @@ TEST(Progressive, threadsChangeNoBitOfAnyIterationNorOfAFullFrame) {
     // occlusion on. Checkered cubes (rays do stop), shaded and not, both schemes, views along
     // each principal axis. Each renderer has a held volume of its own, so that each makes its
     // own bricks and brick masks (the last ones are kept for a frame of the same volume).
-    Volume cubes = fovea::testing::seededVolume({120, 110, 100}, VoxelType::U8, 7);
-    size_t at = 0;
-    for (int64_t z = 0; z < 100; ++z)
-        for (int64_t y = 0; y < 110; ++y)
-            for (int64_t x = 0; x < 120; ++x)
-                cubes.voxels[at++] = ((x >> 2) + (y >> 2) + (z >> 2)) % 2 * 255;
-    auto p = prepare(cubes, Transform::Lifting, LayoutParams{4, 8, -1});
+    auto p = prepareCheckeredCubes();
     const Store store = Store::open(p->path);
     const FoveaRequest fovea{{60, 55, 40}, 10};
     constexpr int kRuns = 3; // threads 1, 2, 3
