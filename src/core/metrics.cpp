@@ -1,13 +1,12 @@
 #include "metrics.h"
 
 #include "error.h"
+#include "parallel.h"
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cmath>
 #include <limits>
-#include <system_error>
 #include <thread>
 #include <vector>
 #include <xxhash.h>
@@ -188,27 +187,11 @@ double ssim(const Image& a, const Image& b, std::optional<PixelWindow> window) {
     constexpr int kBandRows = 128;
     const int bands = (w.y1 - w.y0 + kBandRows - 1) / kBandRows;
     std::vector<double> sums(static_cast<size_t>(bands));
-    const auto band = [&](int i) {
-        const int y = w.y0 + i * kBandRows;
+    const auto band = [&](int64_t i) {
+        const int y = w.y0 + static_cast<int>(i) * kBandRows;
         sums[static_cast<size_t>(i)] = ssimSum(a, b, w, y, std::min(y + kBandRows, w.y1));
     };
-    const int threads = std::min(bands, static_cast<int>(std::thread::hardware_concurrency()));
-    if (threads <= 1) {
-        for (int i = 0; i < bands; ++i) band(i);
-    } else {
-        std::atomic<int> next{0};
-        const auto work = [&] {
-            for (int i = next++; i < bands; i = next++) band(i);
-        };
-        std::vector<std::thread> pool;
-        try {
-            for (int t = 1; t < threads; ++t) pool.emplace_back(work);
-        } catch (const std::system_error&) {
-            // Out of threads: those already running and this one share the bands all the same.
-        }
-        work();
-        for (std::thread& t : pool) t.join();
-    }
+    parallelFor(bands, static_cast<int>(std::thread::hardware_concurrency()), band);
     double total = 0;
     for (double sum : sums) total += sum;
     return total / (static_cast<double>(w.x1 - w.x0) * (w.y1 - w.y0));
