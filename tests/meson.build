@@ -23,6 +23,7 @@ test_suites = {
   'transfer_function' : 'test_transfer_function.cpp',
   'raycast' : 'test_raycast.cpp',
   'render' : 'test_render.cpp',
+  'coarse_rays' : 'test_coarse_rays.cpp',
   'shading' : 'test_shading.cpp',
   'node_cache' : 'test_node_cache.cpp',
   'view_culling' : 'test_view_culling.cpp',

@@ -62,6 +62,12 @@ std::string dataEndpointFor(const std::string& control) {
     return fmt::format("{}:{}", control.substr(0, colon), port + 1);
 }
 
+bool parseRays(const std::string& text) {
+    if (text == "layer") return true;
+    if (text == "full") return false;
+    fail("--rays {}: expected layer or full", text);
+}
+
 View parseViewOptions(const std::string& angles, const std::string& image, double zoom) {
     View view;
     std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(angles, "--view");

@@ -25,6 +25,13 @@ std::pair<int, int> parseImageSize(const std::string& text);
 std::string dataEndpointFor(const std::string& control);
 // A view from --view YAW,PITCH, --image WxH and --zoom, validated; throws Error otherwise.
 View parseViewOptions(const std::string& angles, const std::string& image, double zoom);
+// --rays: "layer" (each part of a progressive render at the resolution it is held at:
+// RenderOptions::coarseRays) -> true, "full" (one ray per intermediate pixel) -> false; throws
+// Error otherwise.
+bool parseRays(const std::string& text);
+inline constexpr const char* kRaysHelp =
+    "Progressive rays: layer (each region at its own resolution, the thesis's rule) or full "
+    "(one per pixel, the held volume's exact image)";
 // Installs SIGINT and SIGTERM handlers that set the returned flag (lock-free, so a handler may),
 // for the long-running commands' loops to poll.
 const std::atomic<bool>& stopOnSignals();

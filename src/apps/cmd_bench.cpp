@@ -31,6 +31,7 @@ struct BenchRenderArgs {
     std::string frames;
     int repeats = 3;
     bool perNode = false;
+    std::string rays = "layer";
 };
 
 // One row of the table: an image after some nodes, against the truth.
@@ -76,6 +77,8 @@ int runBenchRender(const BenchRenderArgs& args) {
     if (args.repeats < 1 || args.repeats > 100)
         fail("--repeats {}: expected 1 to 100", args.repeats);
     const TransferFunction tf = loadTransferFunction(args.tf);
+    RenderOptions options;
+    options.coarseRays = parseRays(args.rays);
 
     const Volume full = reconstructLayer(store, layout.maxLayer());
     const Image truth = raycast(full, tf, view, {});
@@ -124,7 +127,7 @@ int runBenchRender(const BenchRenderArgs& args) {
         std::vector<Image> images;
         for (int rep = 0; rep < args.repeats; ++rep) {
             size_t i = 0;
-            renderSchedule(store, schedule, request, tf, view, {}, -1,
+            renderSchedule(store, schedule, request, tf, view, options, -1,
                            [&](const IterationReport& rep1, const Image& image) {
                                if (best.size() <= i) {
                                    best.push_back(rep1.renderSeconds);
@@ -201,6 +204,7 @@ Command addBenchCommand(CLI::App& fovea) {
     render->add_option("--csv", args->csv, "Write the table here (default: standard output)");
     render->add_option("--frames", args->frames, "Write each iteration's image here as PNG");
     render->add_option("--repeats", args->repeats, "Runs; render times are the fastest");
+    render->add_option("--rays", args->rays, kRaysHelp);
     render->add_flag("--per-node", args->perNode,
                      "A row after every node, not every iteration (the finest step curve)");
     auto thesis = std::make_shared<std::function<int()>>();

@@ -37,6 +37,7 @@ core_sources = files(
   'layered_volume.cpp',
   'node_cache.cpp',
   'shear_warp.cpp',
+  'ray_lattice.cpp',
   'progressive.cpp',
   'parallel.cpp',
   'foveated_render.cpp',

@@ -1,6 +1,7 @@
 #include "progressive.h"
 
 #include "parallel.h"
+#include "ray_lattice.h"
 
 #include <algorithm>
 #include <cassert>
@@ -102,6 +103,60 @@ bool inside(const Box& a, const Box& b) {
     return true;
 }
 
+// The smallest shift (finest layer) of the tiles held in the cells of `outer` not inside
+// `inner` (null: none): the resolution a part between them is held at. 0 where nothing is held.
+int finestShift(const LayeredVolume& volume, const Box& outer, const Box* inner) {
+    const Dims& g = volume.cellGrid();
+    const int64_t cs = volume.cellSide();
+    const Box extent{{0, 0, 0}, volume.dims()};
+    int finest = -1;
+    int64_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = outer.origin[a] / cs;
+        hi[a] = std::min(g[a], (outer.origin[a] + outer.size[a] + cs - 1) / cs);
+    }
+    for (int64_t cz = lo[2]; cz < hi[2]; ++cz)
+        for (int64_t cy = lo[1]; cy < hi[1]; ++cy)
+            for (int64_t cx = lo[0]; cx < hi[0]; ++cx) {
+                const Box cell =
+                    intersection(Box{{cx * cs, cy * cs, cz * cs}, {cs, cs, cs}}, extent);
+                if (!intersects(cell, outer) || (inner && inside(cell, *inner))) continue;
+                const Tile* tile = volume.cellTile(volume.cellIndex(cx, cy, cz));
+                if (tile && (finest < 0 || tile->shift < finest)) finest = tile->shift;
+                if (finest == 0) return 0;
+            }
+    return std::max(finest, 0);
+}
+
+// The pixels of the rays set in `mask`, as a window (empty where none is set).
+PixelWindow windowOf(const RayMask& mask) {
+    PixelWindow window{mask.width, mask.height, 0, 0};
+    for (int v = 0; v < mask.height; ++v) {
+        const uint64_t* row = mask.row(v);
+        for (int64_t q = 0; q < mask.words; ++q) {
+            if (!row[q]) continue;
+            const int lo = static_cast<int>(q * 64) + __builtin_ctzll(row[q]);
+            window.x0 = std::min(window.x0, lo);
+            window.y0 = std::min(window.y0, v);
+            window.y1 = std::max(window.y1, v + 1);
+            break;
+        }
+        for (int64_t q = mask.words - 1; q >= 0; --q) {
+            if (!row[q]) continue;
+            window.x1 =
+                std::max(window.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(row[q]));
+            break;
+        }
+    }
+    return window;
+}
+
+PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
+    if (a.empty()) return b;
+    if (b.empty()) return a;
+    return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
+}
+
 } // namespace
 
 const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
@@ -159,6 +214,18 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         const bool straddling = !sameBox(shells_[p], shells_[static_cast<size_t>(L)]);
         samples_[p] = intersection(samples_[p - 1], sw.samplesOf(shells_[p], straddling));
     }
+    // Rays at each part's own resolution (RenderOptions::coarseRays): the lattice of the finest
+    // layer held in its cells. A part whose lattice changes is cast afresh.
+    std::vector<int> shifts(parts, 0);
+    std::vector<uint8_t> relattice(parts, 0);
+    if (shifts_.size() != parts) shifts_.assign(parts, 0);
+    for (size_t p = 0; p < parts; ++p) {
+        if (options_.coarseRays)
+            shifts[p] = finestShift(volume, shells_[p],
+                                    p < static_cast<size_t>(L) ? &shells_[p + 1] : nullptr);
+        relattice[p] = !all_ && shifts[p] != shifts_[p];
+    }
+    shifts_ = shifts;
     // Occlusion: parts are rendered from the outside in, each given what the front images of
     // the parts around it let through, so a ray hidden behind them stops early or is not cast.
     // A ray cut short that way is redone once they let more through.
@@ -171,8 +238,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         used_.resize(parts);
         stops_.resize(parts);
         for (size_t p = 0; p < parts; ++p)
-            if (all_ || cut_[p].width != w || cut_[p].height != h || used_[p].size() != pixels ||
-                stops_[p].size() != pixels) {
+            if (all_ || relattice[p] || cut_[p].width != w || cut_[p].height != h ||
+                used_[p].size() != pixels || stops_[p].size() != pixels) {
                 cut_[p].reset(w, h);
                 used_[p].assign(pixels, 1.0f);
                 stops_[p].assign(pixels, kStopsNever);
@@ -227,6 +294,21 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             masks_[p].any = dirty[p] != 0;
         }
     }
+    // A coarse part casts only its lattice's rays; a part with a new lattice all of them, over
+    // cleared images (its fill reached past where its rays meet).
+    for (size_t p = 0; p < parts; ++p) {
+        if (relattice[p]) {
+            setLattice(masks_[p], w, h, shifts[p]);
+            dirty[p] = 1;
+            front_[p].clear();
+            back_[p].clear();
+        } else if (shifts[p] > 0 && all_) {
+            setLattice(masks_[p], w, h, shifts[p]);
+        } else if (shifts[p] > 0) {
+            keepLattice(masks_[p], shifts[p]);
+            dirty[p] = masks_[p].any ? 1 : 0;
+        }
+    }
 
     if (all_) {
         // Keep the images' memory (first touches of fresh pages are slow): clear them instead.
@@ -257,7 +339,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     }
     stats_ = {};
     stats_.partsTotal = 2 * L + 1;
-    bool frontChanged = false; // some part's front image has been redone this update
+    bool frontChanged = false;              // some part's front image has been redone this update
+    std::vector<PixelWindow> filled(parts); // per coarse part redone, the pixels it filled
     for (int i = 0; i <= L; ++i) {
         const size_t p = static_cast<size_t>(i);
         const Box* inner = i < L ? &samples_[p + 1] : nullptr;
@@ -283,14 +366,14 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         }
         if (dirty[p] && !empty) {
             PartRender part;
-            part.rays = all_ ? nullptr : &masks_[p];
+            part.rays = all_ && shifts[p] == 0 ? nullptr : &masks_[p];
             if (occlude) {
                 part.transmit = &transmit_;
                 part.cut = &cut_[p];
                 part.stops = &stops_[p];
                 // Remember what the parts in front let through when each ray was cast.
                 std::vector<float>& used = used_[p];
-                if (all_) {
+                if (all_ || relattice[p]) {
                     used = transmit_;
                 } else {
                     const RayMask& mask = masks_[p];
@@ -309,6 +392,18 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
+            if (shifts[p] > 0) {
+                // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
+                PixelWindow fill{0, 0, w, h};
+                if (!all_ && !relattice[p]) {
+                    const int reach = (1 << shifts[p]) - 1;
+                    fill = windowOf(masks_[p]);
+                    fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
+                }
+                fillBetweenLattice(front_[p], shifts[p], fill);
+                if (inner) fillBetweenLattice(back_[p], shifts[p], fill);
+                filled[p] = fill;
+            }
         }
         if (occlude && !empty && i < L) {
             const Rgba* f = front_[p].pixels().data();
@@ -387,27 +482,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         return image_;
     }
     PixelWindow window{w, h, 0, 0};
-    for (size_t p = 0; p < parts; ++p) {
-        if (!dirty[p]) continue;
-        const RayMask& mask = masks_[p];
-        for (int v = 0; v < h; ++v) {
-            const uint64_t* row = mask.row(v);
-            for (int64_t q = 0; q < mask.words; ++q) {
-                if (!row[q]) continue;
-                const int lo = static_cast<int>(q * 64) + __builtin_ctzll(row[q]);
-                window.x0 = std::min(window.x0, lo);
-                window.y0 = std::min(window.y0, v);
-                window.y1 = std::max(window.y1, v + 1);
-                break;
-            }
-            for (int64_t q = mask.words - 1; q >= 0; --q) {
-                if (!row[q]) continue;
-                window.x1 =
-                    std::max(window.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(row[q]));
-                break;
-            }
-        }
-    }
+    for (size_t p = 0; p < parts; ++p)
+        if (dirty[p]) window = unite(window, shifts[p] > 0 ? filled[p] : windowOf(masks_[p]));
+    window = {std::max(window.x0, 0), std::max(window.y0, 0), std::min(window.x1, w),
+              std::min(window.y1, h)};
     if (window.empty()) return image_;
     if (threads == 1)
         composeWindow(window, {});

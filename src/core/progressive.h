@@ -47,6 +47,8 @@ public:
     const Image& update(const LayeredVolume& volume);
     const UpdateStats& lastUpdate() const { return stats_; }
     const Image& image() const { return image_; }
+    // The composed intermediate image the last update warped (shear-warp's sheared space).
+    const Image& intermediate() const { return composed_; }
     const std::vector<Box>& shells() const { return shells_; }
 
 private:
@@ -60,6 +62,7 @@ private:
     std::vector<uint64_t> seen_; // cell generations at the last update
     std::vector<Box> changed_;   // boxes of cells whose generation changed, this update
     std::vector<RayMask> masks_; // per part, the rays this update redoes
+    std::vector<int> shifts_;    // per part, the lattice of its rays (RenderOptions::coarseRays)
     // Occlusion (with early termination): per pixel, what the front images of the parts outside
     // the one being rendered let through; per part, the rays that cut short and what was let
     // through when each ray was last cast.

@@ -651,6 +651,11 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 if (ua >= ub) continue;
                 hitLo[r] = std::min(hitLo[r], ua);
                 hitHi[r] = std::max(hitHi[r], ub);
+                // A row with no ray going (all done, asleep or, on a coarse part's lattice, none
+                // cast) has nothing to take here: a sleeping ray is never inside the inner box.
+                bool live = false;
+                for (int64_t q = 0; q < words && !live; ++q) live = go[q] != 0;
+                if (!live) continue;
                 // Samples inside the inner box are not this part's; a ray meeting it turns to its
                 // back image, afresh.
                 int64_t ia = 0, ib = 0;

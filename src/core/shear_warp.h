@@ -19,6 +19,11 @@ struct RenderOptions {
     double terminationTransmittance = 1.0 / 512;
     bool skipEmpty = true; // skip cells whose value range classifies to zero opacity
     int threads = 1;
+    // Progressive rendering only: each part casts rays at the resolution it is held at (one per
+    // 2^s intermediate pixels along each axis where its finest layer is L - s) and fills the
+    // pixels between bilinearly (ray_lattice.h); false: one ray per pixel everywhere, the image
+    // of the held volume at full resolution.
+    bool coarseRays = false;
 };
 
 // What a render did, to check that work follows the data that changed.
