@@ -52,7 +52,8 @@ const FoveaRequest kFovea{{100, 105, 75}, 50};
 // Fastest time of each iteration over the benchmark's runs, for the summary.
 std::map<std::string, std::vector<double>> g_best;
 
-void progressive(benchmark::State& state, Scheme scheme, const char* preset, int threads = 1) {
+void progressive(benchmark::State& state, Scheme scheme, const char* preset, int threads = 1,
+                 bool coarseRays = false) {
     Setup* s = setup();
     if (!s->store) {
         state.SkipWithError("ch2.nii.gz not installed (Debian package mricron-data)");
@@ -62,12 +63,14 @@ void progressive(benchmark::State& state, Scheme scheme, const char* preset, int
     const Schedule schedule = makeSchedule(store.layout(), kFovea, scheme);
     const TransferFunction tf = transferFunctionPreset(preset);
     const std::string key = std::string(schemeName(scheme)) + " " + preset +
-                            (threads > 1 ? " threads:" + std::to_string(threads) : "");
+                            (threads > 1 ? " threads:" + std::to_string(threads) : "") +
+                            (coarseRays ? " coarse rays" : "");
     auto& best = g_best[key];
     best.assign(schedule.iterations.size(), 1e9);
     // One renderer for the whole run, as a viewer keeps one: its images are reused.
     RenderOptions options;
     options.threads = threads;
+    options.coarseRays = coarseRays;
     ProgressiveRenderer renderer(tf, benchView(), options);
     for (auto _ : state) {
         // The nodes are decoded outside the timed part: this measures the renderer.
@@ -132,6 +135,18 @@ BENCHMARK_CAPTURE(progressive, regionBasedSkinThreads2, Scheme::RegionBased, "mr
     ->Unit(benchmark::kMillisecond)
     ->Iterations(5);
 BENCHMARK_CAPTURE(progressive, coarseToFineSkinThreads2, Scheme::CoarseToFine, "mri-skin", 2)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
+// Rays at each part's own resolution (RenderOptions::coarseRays; the viewer's default).
+BENCHMARK_CAPTURE(progressive, regionBasedSkinCoarseRays, Scheme::RegionBased, "mri-skin", 1, true)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
+BENCHMARK_CAPTURE(progressive, coarseToFineSkinCoarseRays, Scheme::CoarseToFine, "mri-skin", 1,
+                  true)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(5);
+BENCHMARK_CAPTURE(progressive, regionBasedSkinCoarseRaysThreads2, Scheme::RegionBased, "mri-skin",
+                  2, true)
     ->Unit(benchmark::kMillisecond)
     ->Iterations(5);
 BENCHMARK_CAPTURE(wholeStore, skin, "mri-skin")->Unit(benchmark::kMillisecond)->Iterations(5);

@@ -38,6 +38,7 @@ struct RenderArgs {
     std::string out;
     std::string truth;
     double termination = 1.0 / 512;
+    std::string rays = "layer";
     int threads = 1;
     bool json = false;
 };
@@ -73,6 +74,7 @@ int runRender(const RenderArgs& args) {
     RenderOptions options;
     options.terminationTransmittance = args.termination;
     options.threads = args.threads;
+    options.coarseRays = parseRays(args.rays);
     RaycastOptions rayOptions;
     rayOptions.terminationTransmittance = args.termination;
     rayOptions.threads = args.threads;
@@ -208,6 +210,7 @@ Command addRenderCommand(CLI::App& fovea) {
     app->add_option("--termination", args->termination,
                     "Stop a ray below this transmittance (0: composite every sample)");
     app->add_option("--threads", args->threads, "Render threads");
+    app->add_option("--rays", args->rays, kRaysHelp);
     app->add_flag("--json", args->json, "Print a JSON report");
     return {app, [args] { return runRender(*args); }};
 }

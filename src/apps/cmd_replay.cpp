@@ -24,6 +24,7 @@ struct ReplayArgs {
     double zoom = 1;
     std::string tf = "mri-grey";
     int threads = 1;
+    std::string rays = "layer";
     int frameMs = 33;
     std::string pace = "fast";
     std::string rate;
@@ -45,6 +46,7 @@ int runReplay(const ReplayArgs& args) {
     if (!args.rate.empty()) options.bytesPerSecond = transport::parseRate(args.rate);
     RenderOptions render;
     render.threads = args.threads;
+    render.coarseRays = parseRays(args.rays);
     if (!args.frames.empty()) std::filesystem::create_directories(args.frames);
 
     transport::RecordingReader reader(args.recording);
@@ -113,6 +115,7 @@ Command addReplayCommand(CLI::App& fovea) {
     app->add_option("--tf", args->tf, "Transfer function preset or JSON file")
         ->capture_default_str();
     app->add_option("--threads", args->threads, "Render threads");
+    app->add_option("--rays", args->rays, kRaysHelp);
     app->add_option("--frame-ms", args->frameMs,
                     "A frame per this many ms of the recording's clock")
         ->capture_default_str();

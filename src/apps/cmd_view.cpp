@@ -30,6 +30,7 @@ struct ViewArgs {
     std::string tf = "mri-grey";
     // A viewer renders on every core (images are the same on any number of threads).
     int threads = static_cast<int>(std::clamp(std::thread::hardware_concurrency(), 1u, 64u));
+    std::string rays = "layer";
     int foveaIntervalMs = 100;
     double cacheMiB = 0;
     bool headless = false;
@@ -98,6 +99,7 @@ int runView(const ViewArgs& args) {
     o.deferSubPixel = args.deferSubPixel;
     if (args.threads < 1 || args.threads > 64) fail("--threads {}: expected 1 to 64", args.threads);
     o.render.threads = args.threads;
+    o.render.coarseRays = parseRays(args.rays);
     if (args.foveaIntervalMs < 0) fail("--fovea-interval {}: must be >= 0", args.foveaIntervalMs);
     o.foveaInterval = std::chrono::milliseconds(args.foveaIntervalMs);
     if (args.seconds < 0) fail("--seconds {}: must be >= 0", args.seconds);
@@ -223,6 +225,7 @@ Command addViewCommand(CLI::App& fovea) {
                   "Do not send the transfer function: every node comes, transparent ones too");
     app->add_flag("--defer-subpixel", args->deferSubPixel,
                   "Send the pixel size: nodes finer than a pixel come last");
+    app->add_option("--rays", args->rays, kRaysHelp);
     app->add_option("--threads", args->threads, "Render threads (default: the cores)")
         ->capture_default_str();
     app->add_option("--fovea-interval", args->foveaIntervalMs,

@@ -367,6 +367,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         if (dirty[p] && !empty) {
             PartRender part;
             part.rays = all_ && shifts[p] == 0 ? nullptr : &masks_[p];
+            part.rowStep = 1 << shifts[p];
             if (occlude) {
                 part.transmit = &transmit_;
                 part.cut = &cut_[p];

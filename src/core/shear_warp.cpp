@@ -459,8 +459,8 @@ inline int lowestBit(uint64_t m) {
 // Membership of a sample in a box depends only on its integer coordinates (i, j, k): the boxes
 // become, per slice, a span of u.
 template <bool kShade, bool kPerRay>
-void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner,
-                           Image& front, Image& back, const PartRender& part,
+void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFrom, const Box& outer,
+                           const Box* inner, Image& front, Image& back, const PartRender& part,
                            RenderStats& stats) const {
     const RayMask* rays = part.rays;
     // Only rays within the outer box's projection can meet it.
@@ -481,7 +481,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     }
     const int64_t u0 = std::max(0, static_cast<int>(std::floor(uLo)) - 1);
     const int64_t u1 = std::min(width_, static_cast<int>(std::ceil(uHi)) + 2);
-    const int v0 = std::max(0, static_cast<int>(std::floor(vLo)) - 1);
+    const int v0 = std::max({0, static_cast<int>(std::floor(vLo)) - 1, rowFrom});
     const int v1 = std::min(height_, static_cast<int>(std::ceil(vHi)) + 2);
     if (u0 >= u1 || v0 >= v1) return;
 
@@ -543,9 +543,14 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
 
     // Rays asleep in a closed-form run, to be woken at a later slice.
     int64_t asleep = 0;
-    for (int band = firstBand; band * kRows < v1; band += bandStep) {
-        const int vb = std::max(v0, band * kRows);
-        const int rows = std::min(band * kRows + kRows, v1) - vb;
+    // A band is kRows rows rowStep apart (a coarse part's lattice rows: those between hold no
+    // ray); its row r is vb + r · rowStep.
+    for (int band = firstBand; band * kRows * rowStep < v1; band += bandStep) {
+        const int bandFirst = band * kRows * rowStep;
+        const int rFirst = std::max(0, (v0 - bandFirst + rowStep - 1) / rowStep);
+        const int rEnd = std::min(kRows, (v1 - bandFirst + rowStep - 1) / rowStep);
+        const int vb = bandFirst + rFirst * rowStep;
+        const int rows = rEnd - rFirst;
         if (rows <= 0) continue;
         int64_t hitLo[kRows], hitHi[kRows];
         // The rays of each row this render redoes: all, or those of the mask. The others are
@@ -556,20 +561,22 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
             uint64_t* met = metAll.data() + r * words;
             for (int64_t q = 0; q < words; ++q) {
                 const int64_t base = u0 + 64 * q;
-                const uint64_t sel = (rays ? bitsAt(rays->row(vb + r), base) : ~uint64_t{0}) &
-                                     spanBits(base, u0, u1);
+                const uint64_t sel =
+                    (rays ? bitsAt(rays->row(vb + r * rowStep), base) : ~uint64_t{0}) &
+                    spanBits(base, u0, u1);
                 go[q] = sel;
                 met[q] = ~sel;
                 anyRay |= sel != 0;
             }
-            Rgba* f = &front.at(0, vb + r);
-            Rgba* b = inner ? &back.at(0, vb + r) : nullptr;
+            Rgba* f = &front.at(0, vb + r * rowStep);
+            Rgba* b = inner ? &back.at(0, vb + r * rowStep) : nullptr;
             float* stop = stopAll.data() + r * words * 64;
-            uint64_t* cutRow =
-                cutMask ? cutMask->bits.data() + static_cast<size_t>(vb + r) * cutMask->words
-                        : nullptr;
+            uint64_t* cutRow = cutMask ? cutMask->bits.data() +
+                                             static_cast<size_t>(vb + r * rowStep) * cutMask->words
+                                       : nullptr;
             if (!transmit && !cutRow && inner) std::fill(stop, stop + words * 64, stopAlpha);
-            int32_t* stopsRow = stopsAll ? stopsAll + (vb + r) * int64_t{width_} : nullptr;
+            int32_t* stopsRow =
+                stopsAll ? stopsAll + (vb + r * rowStep) * int64_t{width_} : nullptr;
             for (int64_t q = 0; stopsRow && q < words; ++q)
                 for (uint64_t m = go[q]; m; m &= m - 1)
                     stopsRow[u0 + 64 * q + lowestBit(m)] = kStopsNever;
@@ -577,7 +584,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 for (uint64_t m = go[q]; m; m &= m - 1) {
                     const int64_t u = u0 + 64 * q + lowestBit(m);
                     if (cutRow) cutRow[u >> 6] &= ~(uint64_t{1} << (u & 63));
-                    const float tr = transmit ? transmit[(vb + r) * int64_t{width_} + u] : 1.0f;
+                    const float tr =
+                        transmit ? transmit[(vb + r * rowStep) * int64_t{width_} + u] : 1.0f;
                     if (tr >= 1.0f) {
                         stop[u - u0] = stopAlpha;
                     } else if (terminate && tr <= stopTransmit) {
@@ -626,7 +634,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
             }
             const int64_t k = kOf(t);
             for (int r = 0; r < rows; ++r) {
-                const int v = vb + r;
+                const int v = vb + r * rowStep;
                 uint64_t* go = goAll.data() + r * words;
                 uint64_t* met = metAll.data() + r * words;
                 const float* stopRow = stopAll.data() + r * words * 64;
@@ -1008,7 +1016,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 stats.rays += hitHi[r] - hitLo[r];
                 continue;
             }
-            const uint64_t* row = rays->row(vb + r);
+            const uint64_t* row = rays->row(vb + r * rowStep);
             for (int64_t base = hitLo[r]; base < hitHi[r]; base += 64)
                 stats.rays +=
                     __builtin_popcountll(bitsAt(row, base) & spanBits(base, hitLo[r], hitHi[r]));
@@ -1027,19 +1035,30 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     if (inner && (back.width() != width_ || back.height() != height_))
         back = Image(width_, height_);
     const int threads = std::clamp(options_.threads, 1, 64);
+    // A lattice's rows (PartRender::rowStep) and, off it, the image's last row.
+    const int rowStep = std::max(1, part.rowStep);
+    const bool lastRowToo = rowStep > 1 && (height_ - 1) % rowStep != 0;
     auto rows = [&](int first, int step, RenderStats& stats) {
-        // Thresholds per ray only where they can differ: a whole-volume frame keeps one.
-        if (inner || part.transmit) {
-            if (shade_)
-                renderRows<true, true>(first, step, outer, inner, front, back, part, stats);
-            else
-                renderRows<false, true>(first, step, outer, inner, front, back, part, stats);
-        } else {
-            if (shade_)
-                renderRows<true, false>(first, step, outer, inner, front, back, part, stats);
-            else
-                renderRows<false, false>(first, step, outer, inner, front, back, part, stats);
-        }
+        auto run = [&](int bandFirst, int bandStep, int rowStepOf, int rowFrom) {
+            // Thresholds per ray only where they can differ: a whole-volume frame keeps one.
+            if (inner || part.transmit) {
+                if (shade_)
+                    renderRows<true, true>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
+                                           front, back, part, stats);
+                else
+                    renderRows<false, true>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
+                                            front, back, part, stats);
+            } else {
+                if (shade_)
+                    renderRows<true, false>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
+                                            front, back, part, stats);
+                else
+                    renderRows<false, false>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
+                                             front, back, part, stats);
+            }
+        };
+        run(first, step, rowStep, 0);
+        if (lastRowToo && first == 0) run(0, 1, 1, height_ - 1);
     };
     if (threads == 1) {
         RenderStats stats;

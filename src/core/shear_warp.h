@@ -70,6 +70,9 @@ struct PartRender {
     // stopped, -1 where it was not cast. A change to what it reads after that step cannot move
     // its pixels (markReads).
     std::vector<int32_t>* stops = nullptr;
+    // With rays: they lie only in every rowStep-th row and the last one (a coarse part's
+    // lattice, ray_lattice.h), so only those rows are visited.
+    int rowStep = 1;
 };
 inline constexpr int32_t kStopsNever = std::numeric_limits<int32_t>::max();
 
@@ -131,11 +134,13 @@ public:
     void warp(const Image& intermediate, Image& out, const PixelWindow* changed = nullptr) const;
 
 private:
-    // Bands firstBand, firstBand + bandStep, ... of kBandRows rows.
     static constexpr int kBandRows = 8;
+    // Bands firstBand, firstBand + bandStep, ... of kBandRows rows rowStep apart, from row
+    // rowFrom on.
     template <bool kShade, bool kPerRay>
-    void renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner, Image& front,
-                    Image& back, const PartRender& part, RenderStats& stats) const;
+    void renderRows(int firstBand, int bandStep, int rowStep, int rowFrom, const Box& outer,
+                    const Box* inner, Image& front, Image& back, const PartRender& part,
+                    RenderStats& stats) const;
     void warpRows(const Image& intermediate, Image& out, int y0, int y1,
                   const PixelWindow* changed) const;
 
