@@ -148,6 +148,15 @@ TEST(Cli, renderWritesAPngAndMeasuresItAgainstTheTruth) {
         ASSERT_GT(bytes.size(), 8u) << file;
         EXPECT_EQ(bytes.substr(1, 3), "PNG") << file;
     }
+    // Rays one per pixel (the held volume's exact image) lie as close to the truth, within 1 dB.
+    run = runFovea("render " + store + " --view 30,20 --image 64x48 --tf mri-grey " +
+                   "--fovea 20,20,18 --fovea-size 8 --scheme coarse-to-fine --rays full --out " +
+                   png + " --truth " + truth + " --json");
+    ASSERT_EQ(run.status, 0) << run.out;
+    const auto full = nlohmann::json::parse(run.out);
+    EXPECT_EQ(report["rays"], "layer");
+    EXPECT_EQ(full["rays"], "full");
+    EXPECT_NEAR(full["psnr"].get<double>(), report["psnr"].get<double>(), 1.0);
     // The same image from a volume file (no store): the ray caster by name.
     run = runFovea("render marschner-lobb:48x40x36:u8 --method raycast --image 32x32 --out " +
                    dir.file("rc.png"));
@@ -163,6 +172,7 @@ TEST(Cli, renderRefusesBadRequestsWithOneLine) {
          {store + " --view 30" + out, store + " --image 0x10" + out,
           store + " --tf no-such-preset" + out, store + " --fovea 99,0,0" + out,
           store + " --fovea 1,1,1 --scheme sideways" + out,
+          store + " --fovea 1,1,1 --rays sparse" + out,
           "marschner-lobb:24x24x24:u8 --fovea 1,1,1" + out, store + " --mode glow" + out,
           dir.file("missing.fvs") + out}) {
         const CommandResult run = runFovea("render " + args);

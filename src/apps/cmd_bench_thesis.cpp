@@ -128,6 +128,7 @@ struct BenchThesisArgs {
     int size = 256;
     std::string tf; // empty: each setting's own
     int repeats = 3;
+    std::string rays = "full";
     int cap = 120;
     std::string frames; // where each iteration's image goes as PNG (empty: nowhere)
 };
@@ -382,6 +383,8 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
     const Layout& layout = store.layout();
     validateFovea(layout, setting.fovea);
     View view = viewIn;
+    RenderOptions options;
+    options.coarseRays = parseRays(args.rays);
 
     const Volume full = reconstructLayer(store, layout.maxLayer());
     const Image truth = raycast(full, tf, view, {});
@@ -416,7 +419,7 @@ void runSetting(const Setting& setting, const BenchThesisArgs& args,
                 fail("{}: {} at {}: the schedule did not arrive within {} s (--cap)", setting.name,
                      schemeName(scheme), rate, args.cap);
             const std::vector<IterationRender> renders =
-                renderReceived(stream, schedule, setting.fovea, tf, view, args.repeats);
+                renderReceived(stream, schedule, setting.fovea, tf, view, options, args.repeats);
             // Wire bytes of each node's first arrival.
             std::map<NodeKey, size_t> wire;
             for (const ReceivedMessage& m : stream.messages)
@@ -484,6 +487,7 @@ bool plainName(const std::string& name) {
 int runBenchThesis(BenchThesisArgs args) {
     if (args.repeats < 1 || args.repeats > 100)
         fail("--repeats {}: expected 1 to 100", args.repeats);
+    parseRays(args.rays); // checked before any store is prepared
     if (args.cap < 1 || args.cap > 3600) fail("--cap {}: expected 1 to 3600 seconds", args.cap);
     View view;
     std::tie(view.yawDegrees, view.pitchDegrees) = parseAngles(args.view, "--view");
@@ -559,6 +563,9 @@ void addBenchThesisCommand(CLI::App& bench, std::function<int()>& run) {
         "--tf", args->tf,
         "Transfer function preset, JSON file or mri-grey-x3 (default: mri-grey for ch2 and "
         "--source, mri-grey-x3 for inia19)");
+    app->add_option("--rays", args->rays,
+                    "Progressive rays: full (default here: the held volume's exact image, so "
+                    "schedules compare on their data) or layer (the viewer's)");
     app->add_option("--repeats", args->repeats, "Renders per iteration; times are the fastest")
         ->capture_default_str();
     app->add_option("--cap", args->cap, "Seconds a run may take before it counts as failed")

@@ -134,6 +134,7 @@ int runRender(const RenderArgs& args) {
         out["fovea"] = request.centre;
         out["fovea_size"] = request.size;
         out["scheme"] = schemeName(*scheme);
+        out["rays"] = args.rays;
         out["iterations"] = steps;
         out["of_iterations"] = schedule.iterations.size();
     } else if (args.method == "raycast") {

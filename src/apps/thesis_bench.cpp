@@ -111,7 +111,8 @@ StreamRun streamSchedule(const std::string& storePath, uint64_t bytesPerSecond,
 
 std::vector<IterationRender> renderReceived(const StreamRun& run, const Schedule& schedule,
                                             const FoveaRequest& request, const TransferFunction& tf,
-                                            const View& view, int repeats) {
+                                            const View& view, const RenderOptions& options,
+                                            int repeats) {
     const std::map<NodeKey, size_t> iterations = iterationOf(schedule);
     // Each iteration's messages, in arrival order.
     std::vector<std::vector<const ReceivedMessage*>> byIteration(schedule.iterations.size());
@@ -122,7 +123,7 @@ std::vector<IterationRender> renderReceived(const StreamRun& run, const Schedule
     std::vector<IterationRender> out(schedule.iterations.size());
     for (int rep = 0; rep < repeats; ++rep) {
         transport::NodeIngest ingest(run.meta);
-        ProgressiveRenderer renderer(tf, view);
+        ProgressiveRenderer renderer(tf, view, options);
         renderer.setFovea(ingest.layout(), request);
         for (size_t i = 0; i < byIteration.size(); ++i) {
             const Clock::time_point t0 = Clock::now();

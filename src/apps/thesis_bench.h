@@ -7,6 +7,7 @@
 #include "foveation.h"
 #include "image.h"
 #include "schedule.h"
+#include "shear_warp.h"
 #include "transfer_function.h"
 #include "view.h"
 #include "wire.h"
@@ -61,6 +62,7 @@ struct IterationRender {
 // the images (the same every run) from the first.
 std::vector<IterationRender> renderReceived(const StreamRun& run, const Schedule& schedule,
                                             const FoveaRequest& request, const TransferFunction& tf,
-                                            const View& view, int repeats);
+                                            const View& view, const RenderOptions& options,
+                                            int repeats);
 
 } // namespace fovea::apps

@@ -242,13 +242,12 @@ void LayeredVolume::updateBricks(int share, int shares) const {
             none |= b0[a] >= b1[a];
         }
         if (none) continue;
-        // The cell's own bricks, where its tile is coarse (a coarse voxel spans a brick or
-        // more) and, for the last brick along an axis, holds the next cell along it too: every
-        // such brick reads at most two values of that tile per axis, found from tables per axis
-        // (the loop below, without its per-brick lookups: the same bins). The others are left
-        // to the loop below.
+        // The cell's own bricks, where, for the last brick along an axis, its tile holds the
+        // next cell along it too: every such brick reads one box of that tile, found from
+        // tables per axis (the loop below, without its per-brick lookups: the same bins); where
+        // the tile is coarse (a coarse voxel spans a brick or more) at most two values per
+        // axis. The others are left to the loop below.
         const Tile* whole = cellTile(c[0], c[1], c[2]);
-        if (whole && whole->shift < kBrickShift) whole = nullptr;
         bool alongToo[3] = {false, false, false}; // the next cell along the axis holds it too
         for (int a = 0; a < 3 && whole; ++a) {
             int64_t n[3] = {c[0], c[1], c[2]};
@@ -279,6 +278,7 @@ void LayeredVolume::updateBricks(int share, int shares) const {
                 }
             }
             const float* v = whole->values.data();
+            const bool coarse = whole->shift >= kBrickShift;
             for (int64_t bz = firstOfShare(own0[2]); bz < own1[2] && fits; bz += shares)
                 for (int64_t by = own0[1]; by < own1[1]; ++by)
                     for (int64_t bx = own0[0]; bx < own1[0]; ++bx) {
@@ -289,13 +289,23 @@ void LayeredVolume::updateBricks(int share, int shares) const {
                         const int64_t x0 = first[0][bx - own0[0]], x1 = last[0][bx - own0[0]];
                         const int64_t y0 = first[1][by - own0[1]], y1 = last[1][by - own0[1]];
                         const int64_t z0 = first[2][bz - own0[2]], z1 = last[2][bz - own0[2]];
-                        const float corners[8] = {v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0],
-                                                  v[z0 + y1 + x1], v[z1 + y0 + x0], v[z1 + y0 + x1],
-                                                  v[z1 + y1 + x0], v[z1 + y1 + x1]};
                         float l = inf, h = -inf;
-                        for (const float x : corners) {
-                            l = x < l ? x : l;
-                            h = x > h ? x : h;
+                        if (coarse) {
+                            const float corners[8] = {
+                                v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
+                                v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
+                            for (const float x : corners) {
+                                l = x < l ? x : l;
+                                h = x > h ? x : h;
+                            }
+                        } else {
+                            for (int64_t z = z0; z <= z1; z += stride[2])
+                                for (int64_t y = y0; y <= y1; y += stride[1])
+                                    for (int64_t x = x0; x <= x1; ++x) {
+                                        const float w = v[z + y + x];
+                                        l = w < l ? w : l;
+                                        h = w > h ? w : h;
+                                    }
                         }
                         brickBins_[idx] = static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
                                           static_cast<uint32_t>(ClassifyTable::binOf(h, binning))
