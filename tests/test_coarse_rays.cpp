@@ -13,6 +13,7 @@
 #include "store.h"
 #include "test_util.h"
 
+#include <algorithm>
 #include <cstring>
 #include <gtest/gtest.h>
 #include <memory>
@@ -53,62 +54,196 @@ bool sameBits(const Image& a, const Image& b) {
 
 } // namespace
 
-TEST(RayLattice, latticeHoldsEveryStepAndTheLastColumnAndRow) {
+TEST(RayLattice, latticeHoldsItsPhasedStepsAndTheFirstAndLastColumnAndRow) {
+    const RayLattice lattice{3, 5, 2};
     RayMask rays;
-    setLattice(rays, 70, 37, 3);
+    setLattice(rays, 70, 37, lattice);
     int64_t count = 0;
     for (int v = 0; v < 37; ++v)
         for (int u = 0; u < 70; ++u) {
             const bool set = rays.row(v)[u >> 6] >> (u & 63) & 1;
-            EXPECT_EQ(set, (u % 8 == 0 || u == 69) && (v % 8 == 0 || v == 36)) << u << "," << v;
+            const bool want =
+                (u % 8 == 5 || u == 0 || u == 69) && (v % 8 == 2 || v == 0 || v == 36);
+            EXPECT_EQ(set, want) << u << "," << v;
+            EXPECT_EQ(lattice.onColumn(u, 70) && lattice.onRow(v, 37), want) << u << "," << v;
             count += set;
         }
-    EXPECT_EQ(count, 10 * 6);
+    EXPECT_EQ(count, 10 * 7);
     EXPECT_TRUE(rays.any);
+    // Every pixel lies between two lattice columns, at most a step apart.
+    for (int u = 0; u < 70; ++u) {
+        int a = 0, b = 0;
+        lattice.aroundColumn(u, 70, a, b);
+        EXPECT_TRUE(a <= u && u <= b && lattice.onColumn(a, 70) && lattice.onColumn(b, 70)) << u;
+        EXPECT_LE(b - a, 8) << u;
+        EXPECT_EQ(a == b, lattice.onColumn(u, 70)) << u;
+    }
     // keepLattice leaves only those of a full mask, and of a mask off the lattice nothing.
     RayMask all;
     all.reset(70, 37);
     all.add(0, 70, 0, 37);
-    keepLattice(all, 3);
+    keepLattice(all, lattice);
     EXPECT_EQ(all.bits, rays.bits);
     RayMask off;
     off.reset(70, 37);
-    off.add(1, 8, 1, 8);
-    keepLattice(off, 3);
+    off.add(6, 13, 3, 10);
+    keepLattice(off, lattice);
     EXPECT_FALSE(off.any);
 }
 
+namespace {
+
+Rgba plane(int u, int v) {
+    const float x = 0.01f * static_cast<float>(u) + 0.02f * static_cast<float>(v);
+    return Rgba{x, 0.5f * x, 0.25f, 0.1f + 0.5f * x};
+}
+
+} // namespace
+
 TEST(RayLattice, fillReproducesAPlaneBetweenLatticePixelsAndLeavesThemAlone) {
     // Bilinear interpolation is exact on a function linear in u and v, on any lattice interval
-    // (the last ones are shorter on odd sizes).
-    for (const int shift : {1, 2, 3}) {
+    // (the first and last ones are shorter).
+    for (const RayLattice lattice :
+         {RayLattice{1, 1, 0}, RayLattice{2, 1, 3}, RayLattice{3, 0, 0}, RayLattice{3, 7, 4}}) {
+        auto on = [&](int u, int v) { return lattice.onColumn(u, 45) && lattice.onRow(v, 29); };
         Image im(45, 29);
-        auto plane = [](int u, int v) {
-            const float x = 0.01f * static_cast<float>(u) + 0.02f * static_cast<float>(v);
-            return Rgba{x, 0.5f * x, 0.25f, 0.1f + 0.5f * x};
-        };
         for (int v = 0; v < 29; ++v)
-            for (int u = 0; u < 45; ++u)
-                im.at(u, v) = onLattice(u, 45, shift) && onLattice(v, 29, shift) ? plane(u, v)
-                                                                                 : Rgba{9, 9, 9, 9};
-        fillBetweenLattice(im, shift, {0, 0, 45, 29});
+            for (int u = 0; u < 45; ++u) im.at(u, v) = on(u, v) ? plane(u, v) : Rgba{9, 9, 9, 9};
+        fillBetweenLattice(im, lattice, {0, 0, 45, 29});
         for (int v = 0; v < 29; ++v)
             for (int u = 0; u < 45; ++u) {
                 const Rgba want = plane(u, v), got = im.at(u, v);
-                EXPECT_NEAR(got.r, want.r, 1e-5) << shift << ": " << u << "," << v;
-                EXPECT_NEAR(got.a, want.a, 1e-5) << shift << ": " << u << "," << v;
+                EXPECT_NEAR(got.r, want.r, 1e-5) << lattice.shift << ": " << u << "," << v;
+                EXPECT_NEAR(got.a, want.a, 1e-5) << lattice.shift << ": " << u << "," << v;
             }
         // A window rewrites only its own pixels.
         Image part(45, 29);
-        for (int v = 0; v < 29; v += 1 << shift)
-            for (int u = 0; u < 45; u += 1 << shift) part.at(u, v) = plane(u, v);
-        fillBetweenLattice(part, shift, {10, 5, 20, 12});
-        EXPECT_EQ(part.at(9, 5), Rgba{});
-        EXPECT_EQ(part.at(21, 7), Rgba{});
-        if (!onLattice(11, 45, shift) || !onLattice(6, 29, shift)) {
-            EXPECT_NE(part.at(11, 6), Rgba{});
-        }
+        for (int v = 0; v < 29; ++v)
+            for (int u = 0; u < 45; ++u)
+                if (on(u, v)) part.at(u, v) = plane(u, v);
+        fillBetweenLattice(part, lattice, {10, 5, 20, 12});
+        for (const auto& [u, v] : {std::pair{9, 5}, {20, 6}, {15, 12}, {15, 4}})
+            if (!on(u, v)) {
+                EXPECT_EQ(part.at(u, v), Rgba{}) << u << "," << v;
+            }
+        for (int v = 5; v < 12; ++v)
+            for (int u = 10; u < 20; ++u) EXPECT_NEAR(part.at(u, v).a, plane(u, v).a, 1e-5);
     }
+}
+
+TEST(RayLattice, fillDoesNotMixRaysThatGoDifferentWays) {
+    // Left of column 20 the rays go around the inner box, right of it through it, and the rows
+    // below 5 miss the part: a pixel takes only lattice pixels whose rays go its way, and is
+    // transparent where its ray misses the part.
+    const RayLattice lattice{2, 0, 0};
+    const int w = 41, h = 23;
+    Image im(w, h);
+    std::vector<uint8_t> paths(static_cast<size_t>(w) * h);
+    const Rgba around{0.2f, 0.2f, 0.2f, 0.2f}, through{0.6f, 0.1f, 0.1f, 0.7f};
+    for (int v = 0; v < h; ++v)
+        for (int u = 0; u < w; ++u) {
+            const RayPath path = v < 5    ? RayPath::Misses
+                                 : u < 21 ? RayPath::Around
+                                          : RayPath::Through;
+            paths[static_cast<size_t>(v) * w + u] = static_cast<uint8_t>(path);
+            if (lattice.onColumn(u, w) && lattice.onRow(v, h))
+                im.at(u, v) = path == RayPath::Misses   ? Rgba{}
+                              : path == RayPath::Around ? around
+                                                        : through;
+        }
+    fillBetweenLattice(im, lattice, {0, 0, w, h});
+    const std::vector<int32_t> across = pixelsAcrossPaths(lattice, w, h, paths);
+    // Only along the borders: the rows of the lattice step around row 5 and column 21.
+    EXPECT_LT(across.size(), static_cast<size_t>(4 * (w + h)));
+    refillAcrossPaths(im, lattice, {0, 0, w, h}, paths, across);
+    for (int v = 0; v < h; ++v)
+        for (int u = 0; u < w; ++u) {
+            const Rgba want = v < 5 ? Rgba{} : u < 21 ? around : through;
+            EXPECT_NEAR(im.at(u, v).a, want.a, 1e-6) << u << "," << v;
+            EXPECT_NEAR(im.at(u, v).r, want.r, 1e-6) << u << "," << v;
+        }
+}
+
+TEST(RayLattice, pixelsAcrossPathsAreThoseWithALatticeNeighbourGoingAnotherWay) {
+    // Against the definition, pixel by pixel, on discs and a stripe (odd sizes, every phase).
+    const int w = 53, h = 41;
+    std::vector<uint8_t> paths(static_cast<size_t>(w) * h);
+    for (int v = 0; v < h; ++v)
+        for (int u = 0; u < w; ++u) {
+            const int du = u - 25, dv = v - 19;
+            const int r2 = du * du + dv * dv;
+            paths[static_cast<size_t>(v) * w + u] =
+                static_cast<uint8_t>(r2 < 60                             ? RayPath::Through
+                                     : r2 < 300 || (u > 47 && v % 7 < 3) ? RayPath::Around
+                                                                         : RayPath::Misses);
+        }
+    for (const RayLattice lattice :
+         {RayLattice{1, 1, 0}, RayLattice{2, 3, 2}, RayLattice{3, 5, 1}}) {
+        std::vector<int32_t> want;
+        for (int v = 0; v < h; ++v)
+            for (int u = 0; u < w; ++u) {
+                if (lattice.onColumn(u, w) && lattice.onRow(v, h)) continue;
+                int a = 0, b = 0, c = 0, d = 0;
+                lattice.aroundColumn(u, w, a, b);
+                lattice.aroundRow(v, h, c, d);
+                const uint8_t mine = paths[static_cast<size_t>(v) * w + u];
+                bool differs = false;
+                for (const int x : {a, b})
+                    for (const int y : {c, d})
+                        differs |= paths[static_cast<size_t>(y) * w + x] != mine;
+                if (differs) want.push_back(v * w + u);
+            }
+        std::vector<int32_t> got = pixelsAcrossPaths(lattice, w, h, paths);
+        std::sort(got.begin(), got.end());
+        EXPECT_EQ(got, want) << lattice.shift;
+        EXPECT_GT(want.size(), 20u);
+    }
+}
+
+TEST(RayLattice, aLatticeRayIsTheRayOfAFullRenderBitForBit) {
+    // renderShell over a lattice (rays of a mask, rows visited rowStep apart from the phase, and
+    // the first and last rows) gives every ray it casts the pixels of the render of every ray:
+    // shaded and not, with an inner box, at an axis view and obliquely.
+    auto p = prepare(fovea::testing::seededVolume({50, 44, 38}, VoxelType::U8, 5));
+    const Store store = Store::open(p->path);
+    NodeCache cache(store);
+    LayeredVolume volume = makeLayeredVolume(store);
+    for (int64_t i = 0; i < store.layout().nodeCount(); ++i) {
+        const NodeKey k = store.layout().keyOf(i);
+        if (store.layout().touchesVolume(k) && k.level < 1)
+            cache.insertFromStore(store, k, &volume);
+    }
+    int64_t compared = 0;
+    for (const bool shading : {false, true})
+        for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {30.0, 20.0}, {120.0, -35.0}}) {
+            TransferFunction tf = testTf();
+            tf.shading = shading;
+            const ShearWarp sw(volume, tf, makeView(yaw, pitch, 72, 72));
+            const Box outer = sw.samplesOf(Box{{0, 0, 0}, {50, 44, 38}}, false);
+            const Box inner = sw.samplesOf(Box{{16, 16, 16}, {16, 16, 16}}, true);
+            Image allFront, allBack;
+            sw.renderShell(outer, &inner, allFront, allBack);
+            for (const RayLattice lattice :
+                 {RayLattice{1, 1, 0}, RayLattice{2, 3, 1}, RayLattice{3, 0, 5}}) {
+                RayMask rays;
+                setLattice(rays, sw.intermediateWidth(), sw.intermediateHeight(), lattice);
+                PartRender part;
+                part.rays = &rays;
+                part.rowStep = 1 << lattice.shift;
+                part.rowPhase = lattice.phaseV;
+                Image front, back;
+                const RenderStats stats = sw.renderShell(outer, &inner, front, back, part);
+                EXPECT_GT(stats.rays, 0);
+                for (int v = 0; v < sw.intermediateHeight(); ++v)
+                    for (int u = 0; u < sw.intermediateWidth(); ++u) {
+                        if (!(rays.row(v)[u >> 6] >> (u & 63) & 1)) continue;
+                        ++compared;
+                        EXPECT_EQ(front.at(u, v), allFront.at(u, v)) << yaw << " " << u << "," << v;
+                        EXPECT_EQ(back.at(u, v), allBack.at(u, v)) << yaw << " " << u << "," << v;
+                    }
+            }
+        }
+    EXPECT_GT(compared, 1000);
 }
 
 namespace {
@@ -123,12 +258,10 @@ class CoarseRaysInvariant : public ::testing::TestWithParam<Case> {};
 
 } // namespace
 
-TEST_P(CoarseRaysInvariant, everyUpdateEqualsAFreshRenderAndLatticePixelsAreExact) {
+TEST_P(CoarseRaysInvariant, everyUpdateEqualsAFreshRenderOfTheSameHeldVolume) {
     // What an update skips (rays not on a part's lattice, parts whose data did not change,
     // pixels filled from unchanged lattice rays) must not have changed: after every iteration
-    // the image equals a fresh renderer's first image of the same held volume. And a lattice ray
-    // is an ordinary ray: where every part has one, the composed pixel is the one of a render
-    // with a ray per pixel, bit for bit.
+    // the image equals a fresh renderer's first image of the same held volume.
     const Case c = GetParam();
     auto p = prepare(fovea::testing::seededVolume({70, 60, 50}, VoxelType::U8, 7));
     const Store store = Store::open(p->path);
@@ -159,23 +292,6 @@ TEST_P(CoarseRaysInvariant, everyUpdateEqualsAFreshRenderAndLatticePixelsAreExac
         // parts' casts differ in order, so the two may differ by both.
         EXPECT_LE(maxChannelDifference(image, once), c.terminate ? 2.0 / 64 : 1e-5)
             << "iteration " << iteration;
-        // Lattice pixels of the coarsest part (on every part's lattice): rays per pixel.
-        const Image& a = coarseRenderer.intermediate();
-        const Image& b = fullRenderer.intermediate();
-        ASSERT_EQ(a.width(), b.width());
-        ASSERT_EQ(a.height(), b.height());
-        const int step = 1 << store.layout().maxLayer();
-        int64_t compared = 0, differing = 0;
-        for (int v = 0; v < a.height(); ++v)
-            for (int u = 0; u < a.width(); ++u) {
-                if (!onLattice(u, a.width(), store.layout().maxLayer()) ||
-                    !onLattice(v, a.height(), store.layout().maxLayer()))
-                    continue;
-                ++compared;
-                differing += !(a.at(u, v) == b.at(u, v));
-            }
-        EXPECT_GT(compared, (a.width() / step) * (a.height() / step));
-        EXPECT_EQ(differing, 0) << "iteration " << iteration;
         EXPECT_LE(coarseRenderer.lastUpdate().render.rays, fullRenderer.lastUpdate().render.rays);
         if (iteration > 1 &&
             coarseRenderer.lastUpdate().render.rays < fullRenderer.lastUpdate().render.rays)

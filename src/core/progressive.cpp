@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <tuple>
 
 namespace fovea {
 
@@ -159,6 +160,39 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
 
 } // namespace
 
+void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
+    const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
+    // The rays with a sample in sample box b: those reading b less its first voxel along i and j
+    // read b's samples exactly (a sample at i reads i and i + 1).
+    auto raysWithSamplesIn = [&](const Box& b, RayMask& rays) {
+        rays.reset(w, h);
+        Box read = sw.voxelsRead(b);
+        for (int a = 0; a < 3; ++a)
+            if (a != sw.principalAxis() && read.size[a] > 1) {
+                read.origin[a] += 1;
+                read.size[a] -= 1;
+            }
+        if (read.size[0] > 0 && read.size[1] > 0 && read.size[2] > 0) sw.markReads(read, rays);
+    };
+    std::vector<uint8_t>& path = paths_[p];
+    path.assign(static_cast<size_t>(w) * static_cast<size_t>(h),
+                static_cast<uint8_t>(RayPath::Misses));
+    raysWithSamplesIn(samples_[p], pathOuter_);
+    const bool hasInner = p + 1 < samples_.size();
+    if (hasInner) raysWithSamplesIn(samples_[p + 1], pathInner_);
+    for (int v = 0; v < h; ++v) {
+        uint8_t* row = path.data() + static_cast<size_t>(v) * w;
+        for (int64_t q = 0; q < pathOuter_.words; ++q) {
+            for (uint64_t m = pathOuter_.row(v)[q]; m; m &= m - 1)
+                row[q * 64 + __builtin_ctzll(m)] = static_cast<uint8_t>(RayPath::Around);
+            if (hasInner)
+                for (uint64_t m = pathInner_.row(v)[q] & pathOuter_.row(v)[q]; m; m &= m - 1)
+                    row[q * 64 + __builtin_ctzll(m)] = static_cast<uint8_t>(RayPath::Through);
+        }
+    }
+    pathsMade_[p] = 1;
+}
+
 const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     assert(!shells_.empty());
     const int L = static_cast<int>(shells_.size()) - 1;
@@ -214,22 +248,31 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         const bool straddling = !sameBox(shells_[p], shells_[static_cast<size_t>(L)]);
         samples_[p] = intersection(samples_[p - 1], sw.samplesOf(shells_[p], straddling));
     }
+    const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
     // Rays at each part's own resolution (RenderOptions::coarseRays): the lattice of the finest
-    // layer held in its cells. A part whose lattice changes is cast afresh.
-    std::vector<int> shifts(parts, 0);
+    // layer held in its cells, through the middle of its coarse voxels. A part whose lattice
+    // changes is cast afresh.
+    std::vector<RayLattice> lattices(parts);
     std::vector<uint8_t> relattice(parts, 0);
-    if (shifts_.size() != parts) shifts_.assign(parts, 0);
+    if (lattices_.size() != parts) lattices_.assign(parts, RayLattice{});
     for (size_t p = 0; p < parts; ++p) {
-        if (options_.coarseRays)
-            shifts[p] = finestShift(volume, shells_[p],
-                                    p < static_cast<size_t>(L) ? &shells_[p + 1] : nullptr);
-        relattice[p] = !all_ && shifts[p] != shifts_[p];
+        if (options_.coarseRays) {
+            lattices[p].shift = finestShift(volume, shells_[p],
+                                            p < static_cast<size_t>(L) ? &shells_[p + 1] : nullptr);
+            std::tie(lattices[p].phaseU, lattices[p].phaseV) =
+                sw.latticePhases(lattices[p].shift, samples_[p]);
+        }
+        relattice[p] = !all_ && !(lattices[p] == lattices_[p]);
     }
-    shifts_ = shifts;
+    lattices_ = lattices;
+    if (all_ || paths_.size() != parts) {
+        paths_.resize(parts);
+        pathsMade_.assign(parts, 0);
+        across_.assign(parts, {});
+    }
     // Occlusion: parts are rendered from the outside in, each given what the front images of
     // the parts around it let through, so a ray hidden behind them stops early or is not cast.
     // A ray cut short that way is redone once they let more through.
-    const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
     const size_t pixels = static_cast<size_t>(w) * static_cast<size_t>(h);
     const bool occlude = options_.terminationTransmittance > 0 && sw.mode() != RenderMode::Mip;
     if (occlude) {
@@ -298,14 +341,14 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     // cleared images (its fill reached past where its rays meet).
     for (size_t p = 0; p < parts; ++p) {
         if (relattice[p]) {
-            setLattice(masks_[p], w, h, shifts[p]);
+            setLattice(masks_[p], w, h, lattices[p]);
             dirty[p] = 1;
             front_[p].clear();
             back_[p].clear();
-        } else if (shifts[p] > 0 && all_) {
-            setLattice(masks_[p], w, h, shifts[p]);
-        } else if (shifts[p] > 0) {
-            keepLattice(masks_[p], shifts[p]);
+        } else if (lattices[p].shift > 0 && all_) {
+            setLattice(masks_[p], w, h, lattices[p]);
+        } else if (lattices[p].shift > 0) {
+            keepLattice(masks_[p], lattices[p]);
             dirty[p] = masks_[p].any ? 1 : 0;
         }
     }
@@ -366,8 +409,9 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         }
         if (dirty[p] && !empty) {
             PartRender part;
-            part.rays = all_ && shifts[p] == 0 ? nullptr : &masks_[p];
-            part.rowStep = 1 << shifts[p];
+            part.rays = all_ && lattices[p].shift == 0 ? nullptr : &masks_[p];
+            part.rowStep = 1 << lattices[p].shift;
+            part.rowPhase = lattices[p].phaseV;
             if (occlude) {
                 part.transmit = &transmit_;
                 part.cut = &cut_[p];
@@ -393,16 +437,24 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
-            if (shifts[p] > 0) {
+            if (lattices[p].shift > 0) {
                 // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
                 PixelWindow fill{0, 0, w, h};
                 if (!all_ && !relattice[p]) {
-                    const int reach = (1 << shifts[p]) - 1;
+                    const int reach = (1 << lattices[p].shift) - 1;
                     fill = windowOf(masks_[p]);
                     fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
                 }
-                fillBetweenLattice(front_[p], shifts[p], fill);
-                if (inner) fillBetweenLattice(back_[p], shifts[p], fill);
+                if (!pathsMade_[p]) markPaths(sw, p);
+                if (!(across_[p].lattice == lattices[p])) {
+                    across_[p].lattice = lattices[p];
+                    across_[p].pixels = pixelsAcrossPaths(lattices[p], w, h, paths_[p]);
+                }
+                for (Image* im : {&front_[p], &back_[p]}) {
+                    if (im == &back_[p] && !inner) continue;
+                    fillBetweenLattice(*im, lattices[p], fill);
+                    refillAcrossPaths(*im, lattices[p], fill, paths_[p], across_[p].pixels);
+                }
                 filled[p] = fill;
             }
         }
@@ -484,7 +536,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     }
     PixelWindow window{w, h, 0, 0};
     for (size_t p = 0; p < parts; ++p)
-        if (dirty[p]) window = unite(window, shifts[p] > 0 ? filled[p] : windowOf(masks_[p]));
+        if (dirty[p])
+            window = unite(window, lattices[p].shift > 0 ? filled[p] : windowOf(masks_[p]));
     window = {std::max(window.x0, 0), std::max(window.y0, 0), std::min(window.x1, w),
               std::min(window.y1, h)};
     if (window.empty()) return image_;

@@ -3,6 +3,7 @@
 #include "foveation.h"
 #include "image.h"
 #include "layered_volume.h"
+#include "ray_lattice.h"
 #include "shear_warp.h"
 #include "transfer_function.h"
 #include "view.h"
@@ -62,7 +63,19 @@ private:
     std::vector<uint64_t> seen_; // cell generations at the last update
     std::vector<Box> changed_;   // boxes of cells whose generation changed, this update
     std::vector<RayMask> masks_; // per part, the rays this update redoes
-    std::vector<int> shifts_;    // per part, the lattice of its rays (RenderOptions::coarseRays)
+    // Per part, the lattice of its rays (RenderOptions::coarseRays) and, per intermediate pixel,
+    // where the ray through it goes (RayPath): the fill keeps to rays that go the same way.
+    std::vector<RayLattice> lattices_;
+    std::vector<std::vector<uint8_t>> paths_;
+    std::vector<uint8_t> pathsMade_; // per part: paths_ holds this view's and shells' paths
+    RayMask pathOuter_, pathInner_;
+    struct Across { // per part, pixelsAcrossPaths for its lattice
+        RayLattice lattice{-1, 0, 0};
+        std::vector<int32_t> pixels;
+    };
+    std::vector<Across> across_;
+    // Makes paths_[p] (when a coarse part first fills).
+    void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside
     // the one being rendered let through; per part, the rays that cut short and what was let
     // through when each ray was last cast.

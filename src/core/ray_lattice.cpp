@@ -2,45 +2,51 @@
 
 #include <algorithm>
 #include <cassert>
+#include <cstring>
 
 namespace fovea {
 
-namespace {
-
-// The lattice columns (or rows) around u: a <= u <= b, both on the lattice, a == b on it.
-void latticeAround(int u, int size, int shift, int& a, int& b) {
-    a = u >> shift << shift;
-    b = a == u ? u : std::min(a + (1 << shift), size - 1);
+void RayLattice::around(int u, int size, int phase, int& a, int& b) const {
+    if (on(u, size, phase)) {
+        a = b = u;
+        return;
+    }
+    const int step = 1 << shift;
+    a = u >= phase ? u - ((u - phase) & (step - 1)) : 0;
+    b = std::min(u < phase ? phase : a + step, size - 1);
 }
 
-Rgba lerp(const Rgba& x, const Rgba& y, float t) {
-    return {x.r + t * (y.r - x.r), x.g + t * (y.g - x.g), x.b + t * (y.b - x.b),
-            x.a + t * (y.a - x.a)};
+namespace {
+
+// One row's lattice columns, as the words of a RayMask row.
+std::vector<uint64_t> latticeColumns(const RayLattice& lattice, int width, int64_t words) {
+    std::vector<uint64_t> columns(static_cast<size_t>(words), 0);
+    for (int u = 0; u < width; ++u)
+        if (lattice.onColumn(u, width))
+            columns[static_cast<size_t>(u >> 6)] |= uint64_t{1} << (u & 63);
+    return columns;
 }
 
 } // namespace
 
-void setLattice(RayMask& rays, int width, int height, int shift) {
+void setLattice(RayMask& rays, int width, int height, const RayLattice& lattice) {
     rays.reset(width, height);
+    const std::vector<uint64_t> columns = latticeColumns(lattice, width, rays.words);
     for (int v = 0; v < height; ++v) {
-        if (!onLattice(v, height, shift)) continue;
-        uint64_t* row = rays.bits.data() + static_cast<size_t>(v) * rays.words;
-        for (int u = 0; u < width; u += 1 << shift) row[u >> 6] |= uint64_t{1} << (u & 63);
-        row[(width - 1) >> 6] |= uint64_t{1} << ((width - 1) & 63);
+        if (!lattice.onRow(v, height)) continue;
+        std::copy(columns.begin(), columns.end(),
+                  rays.bits.begin() + static_cast<std::ptrdiff_t>(v * rays.words));
         rays.any = true;
     }
 }
 
-void keepLattice(RayMask& rays, int shift) {
-    if (shift == 0 || rays.width == 0) return;
-    // One row's lattice columns, as words.
-    std::vector<uint64_t> columns(static_cast<size_t>(rays.words), 0);
-    for (int u = 0; u < rays.width; u += 1 << shift) columns[u >> 6] |= uint64_t{1} << (u & 63);
-    columns[(rays.width - 1) >> 6] |= uint64_t{1} << ((rays.width - 1) & 63);
+void keepLattice(RayMask& rays, const RayLattice& lattice) {
+    if (lattice.shift == 0 || rays.width == 0) return;
+    const std::vector<uint64_t> columns = latticeColumns(lattice, rays.width, rays.words);
     bool any = false;
     for (int v = 0; v < rays.height; ++v) {
         uint64_t* row = rays.bits.data() + static_cast<size_t>(v) * rays.words;
-        if (!onLattice(v, rays.height, shift)) {
+        if (!lattice.onRow(v, rays.height)) {
             std::fill(row, row + rays.words, 0);
             continue;
         }
@@ -52,32 +58,198 @@ void keepLattice(RayMask& rays, int shift) {
     rays.any = any;
 }
 
-void fillBetweenLattice(Image& image, int shift, const PixelWindow& window) {
-    if (shift == 0) return;
+namespace {
+
+Rgba lerp(const Rgba& x, const Rgba& y, float t) {
+    return {x.r + t * (y.r - x.r), x.g + t * (y.g - x.g), x.b + t * (y.b - x.b),
+            x.a + t * (y.a - x.a)};
+}
+
+float weightOf(int u, int a, int b) {
+    return a == b ? 0.0f : static_cast<float>(u - a) / static_cast<float>(b - a);
+}
+
+} // namespace
+
+void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window) {
+    if (lattice.shift == 0) return;
     const int w = image.width(), h = image.height();
     const int x0 = std::max(window.x0, 0), x1 = std::min(window.x1, w);
     const int y0 = std::max(window.y0, 0), y1 = std::min(window.y1, h);
     if (x0 >= x1 || y0 >= y1) return;
-    // Along the lattice rows first (those of the window and the two around it), then each row
-    // between two lattice rows from them: together, bilinear interpolation.
-    int rowA = 0, rowB = 0, last = 0;
-    latticeAround(y0, h, shift, rowA, rowB);
-    latticeAround(y1 - 1, h, shift, rowB, last);
-    for (int v = rowA; v <= last; v = v == h - 1 ? h : std::min(v + (1 << shift), h - 1)) {
-        for (int u = x0; u < x1; ++u) {
-            if (onLattice(u, w, shift)) continue;
-            int a = 0, b = 0;
-            latticeAround(u, w, shift, a, b);
-            image.at(u, v) = lerp(image.at(a, v), image.at(b, v),
-                                  static_cast<float>(u - a) / static_cast<float>(b - a));
+    // Each pixel from the four lattice pixels around it only (never from a pixel filled
+    // before, so a window's fill is the whole image's there): the two lattice rows around a
+    // stretch of rows interpolated along u into scratch rows, then between them along v.
+    struct Column {
+        int a, b;
+        float t;
+    };
+    std::vector<Column> columns(static_cast<size_t>(x1 - x0));
+    for (int u = x0; u < x1; ++u) {
+        Column& c = columns[static_cast<size_t>(u - x0)];
+        lattice.aroundColumn(u, w, c.a, c.b);
+        c.t = weightOf(u, c.a, c.b);
+    }
+    std::vector<Rgba> upper(static_cast<size_t>(x1 - x0)), lower(upper.size());
+    auto alongU = [&](int row, std::vector<Rgba>& out) {
+        const Rgba* r = &image.at(0, row);
+        for (size_t i = 0; i < columns.size(); ++i)
+            out[i] = lerp(r[columns[i].a], r[columns[i].b], columns[i].t);
+    };
+    int done = -1; // the lattice row `lower` holds
+    for (int v = y0; v < y1;) {
+        int c = 0, d = 0;
+        lattice.aroundRow(v, h, c, d);
+        if (done == c) {
+            std::swap(upper, lower);
+        } else {
+            alongU(c, upper);
+        }
+        if (d != c) alongU(d, lower);
+        done = d;
+        const int end = c == d ? v + 1 : std::min(d, y1);
+        for (; v < end; ++v) {
+            Rgba* out = &image.at(0, v);
+            const float t = weightOf(v, c, d);
+            for (int u = x0; u < x1; ++u) {
+                const size_t i = static_cast<size_t>(u - x0);
+                if (v == c && columns[i].a == columns[i].b) continue; // a lattice pixel
+                out[u] = c == d ? upper[i] : lerp(upper[i], lower[i], t);
+            }
+        }
+        if (c == d) done = -1;
+    }
+}
+
+namespace {
+
+// The lattice pixels around (u, v) and their bilinear weights.
+struct Around {
+    size_t at[4];
+    float weight[4];
+};
+
+Around aroundPixel(const RayLattice& lattice, int w, int h, int u, int v) {
+    int a = 0, b = 0, c = 0, d = 0;
+    lattice.aroundColumn(u, w, a, b);
+    lattice.aroundRow(v, h, c, d);
+    const float tx = weightOf(u, a, b), ty = weightOf(v, c, d);
+    auto index = [&](int x, int y) { return static_cast<size_t>(y) * w + x; };
+    return {{index(a, c), index(b, c), index(a, d), index(b, d)},
+            {(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty}};
+}
+
+} // namespace
+
+std::vector<int32_t> pixelsAcrossPaths(const RayLattice& lattice, int width, int height,
+                                       const std::vector<uint8_t>& paths) {
+    assert(paths.size() == static_cast<size_t>(width) * static_cast<size_t>(height));
+    std::vector<int32_t> out;
+    if (lattice.shift == 0) return out;
+    // Lattice cells (the pixels between two lattice rows and two lattice columns, these
+    // included): only a cell whose rays do not all go one way holds any, and such a cell holds
+    // two neighbouring pixels whose rays differ. So the cells around every such pair are
+    // checked, pixel by pixel; the pairs are found 8 bytes at a time.
+    std::vector<int> rows, cols;
+    for (int v = 0; v < height; ++v)
+        if (lattice.onRow(v, height)) rows.push_back(v);
+    for (int u = 0; u < width; ++u)
+        if (lattice.onColumn(u, width)) cols.push_back(u);
+    const int nr = std::max<int>(1, static_cast<int>(rows.size()) - 1);
+    const int nq = std::max<int>(1, static_cast<int>(cols.size()) - 1);
+    auto intervalOf = [](const std::vector<int>& lines, int n, int x) {
+        const int i =
+            static_cast<int>(std::upper_bound(lines.begin(), lines.end(), x) - lines.begin()) - 1;
+        return std::clamp(i, 0, n - 1);
+    };
+    std::vector<uint8_t> marked(static_cast<size_t>(nr) * nq, 0);
+    // The cells holding pixels u0 <= u1 (columns) and v0 <= v1 (rows) together.
+    auto mark = [&](int u0, int u1, int v0, int v1) {
+        const int q = intervalOf(cols, nq, u0), r = intervalOf(rows, nr, v0);
+        for (int rr = std::max(0, r - 1); rr <= r; ++rr)
+            for (int qq = std::max(0, q - 1); qq <= q; ++qq) {
+                const int c = rows[static_cast<size_t>(rr)],
+                          d = rows[std::min<size_t>(rr + 1, rows.size() - 1)];
+                const int a = cols[static_cast<size_t>(qq)],
+                          b = cols[std::min<size_t>(qq + 1, cols.size() - 1)];
+                if (a <= u0 && u1 <= b && c <= v0 && v1 <= d)
+                    marked[static_cast<size_t>(rr) * nq + qq] = 1;
+            }
+    };
+    auto word = [&](const uint8_t* p) {
+        uint64_t x = 0;
+        std::memcpy(&x, p, sizeof x);
+        return x;
+    };
+    for (int v = 0; v < height; ++v) {
+        const uint8_t* row = paths.data() + static_cast<size_t>(v) * width;
+        const uint8_t* below = v + 1 < height ? row + width : nullptr;
+        int u = 0;
+        for (; u + 9 <= width; u += 8) {
+            const bool across = word(row + u) != word(row + u + 1);
+            const bool down = below && word(row + u) != word(below + u);
+            if (!across && !down) continue;
+            for (int x = u; x < u + 8; ++x) {
+                if (row[x] != row[x + 1]) mark(x, x + 1, v, v);
+                if (below && row[x] != below[x]) mark(x, x, v, v + 1);
+            }
+        }
+        for (; u < width; ++u) {
+            if (u + 1 < width && row[u] != row[u + 1]) mark(u, u + 1, v, v);
+            if (below && row[u] != below[u]) mark(u, u, v, v + 1);
         }
     }
-    for (int v = y0; v < y1; ++v) {
-        if (onLattice(v, h, shift)) continue;
-        int a = 0, b = 0;
-        latticeAround(v, h, shift, a, b);
-        const float t = static_cast<float>(v - a) / static_cast<float>(b - a);
-        for (int u = x0; u < x1; ++u) image.at(u, v) = lerp(image.at(u, a), image.at(u, b), t);
+    for (int r = 0; r < nr; ++r)
+        for (int q = 0; q < nq; ++q) {
+            if (!marked[static_cast<size_t>(r) * nq + q]) continue;
+            const int c = rows[static_cast<size_t>(r)],
+                      d = rows[std::min<size_t>(r + 1, rows.size() - 1)];
+            const int a = cols[static_cast<size_t>(q)],
+                      b = cols[std::min<size_t>(q + 1, cols.size() - 1)];
+            // The cell's own pixels: its upper and left edges belong to it, the others to the
+            // cells after it (the image's last row and column to the last cells).
+            const int vEnd = r + 1 == nr ? d + 1 : d;
+            const int uEnd = q + 1 == nq ? b + 1 : b;
+            for (int v = c; v < vEnd; ++v)
+                for (int u = a; u < uEnd; ++u) {
+                    if (lattice.onColumn(u, width) && lattice.onRow(v, height)) continue;
+                    const Around n = aroundPixel(lattice, width, height, u, v);
+                    const uint8_t mine = paths[static_cast<size_t>(v) * width + u];
+                    bool differs = false;
+                    for (int k = 0; k < 4; ++k)
+                        differs |= n.weight[k] > 0 && paths[n.at[k]] != mine;
+                    if (differs) out.push_back(static_cast<int32_t>(v * width + u));
+                }
+        }
+    return out;
+}
+
+void refillAcrossPaths(Image& image, const RayLattice& lattice, const PixelWindow& window,
+                       const std::vector<uint8_t>& paths, const std::vector<int32_t>& pixels) {
+    const int w = image.width(), h = image.height();
+    Rgba* px = image.pixels().data();
+    for (const int32_t at : pixels) {
+        const int u = at % w, v = at / w;
+        if (u < window.x0 || u >= window.x1 || v < window.y0 || v >= window.y1) continue;
+        const uint8_t mine = paths[static_cast<size_t>(at)];
+        if (mine == static_cast<uint8_t>(RayPath::Misses)) {
+            px[at] = Rgba{};
+            continue;
+        }
+        const Around n = aroundPixel(lattice, w, h, u, v);
+        float kept = 0;
+        for (int k = 0; k < 4; ++k) kept += paths[n.at[k]] == mine ? n.weight[k] : 0.0f;
+        Rgba r{};
+        for (int k = 0; k < 4; ++k) {
+            // Only from the rays that go the same way (all four where none does).
+            const float wk =
+                kept > 0 ? (paths[n.at[k]] == mine ? n.weight[k] / kept : 0.0f) : n.weight[k];
+            r.r += wk * px[n.at[k]].r;
+            r.g += wk * px[n.at[k]].g;
+            r.b += wk * px[n.at[k]].b;
+            r.a += wk * px[n.at[k]].a;
+        }
+        px[at] = r;
     }
 }
 

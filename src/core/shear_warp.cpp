@@ -459,9 +459,9 @@ inline int lowestBit(uint64_t m) {
 // Membership of a sample in a box depends only on its integer coordinates (i, j, k): the boxes
 // become, per slice, a span of u.
 template <bool kShade, bool kPerRay>
-void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFrom, const Box& outer,
-                           const Box* inner, Image& front, Image& back, const PartRender& part,
-                           RenderStats& stats) const {
+void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
+                           const Box& outer, const Box* inner, Image& front, Image& back,
+                           const PartRender& part, RenderStats& stats) const {
     const RayMask* rays = part.rays;
     // Only rays within the outer box's projection can meet it.
     double uLo = std::numeric_limits<double>::max(), uHi = std::numeric_limits<double>::lowest();
@@ -481,8 +481,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFrom
     }
     const int64_t u0 = std::max(0, static_cast<int>(std::floor(uLo)) - 1);
     const int64_t u1 = std::min(width_, static_cast<int>(std::ceil(uHi)) + 2);
-    const int v0 = std::max({0, static_cast<int>(std::floor(vLo)) - 1, rowFrom});
-    const int v1 = std::min(height_, static_cast<int>(std::ceil(vHi)) + 2);
+    const int v0 = std::max({0, static_cast<int>(std::floor(vLo)) - 1, rowFirst});
+    const int v1 = std::min({height_, static_cast<int>(std::ceil(vHi)) + 2, rowEnd});
     if (u0 >= u1 || v0 >= v1) return;
 
     // The samples of a box (samplesOf), per axis in i, j, k, cut to the domain.
@@ -543,14 +543,14 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFrom
 
     // Rays asleep in a closed-form run, to be woken at a later slice.
     int64_t asleep = 0;
-    // A band is kRows rows rowStep apart (a coarse part's lattice rows: those between hold no
-    // ray); its row r is vb + r · rowStep.
-    for (int band = firstBand; band * kRows * rowStep < v1; band += bandStep) {
-        const int bandFirst = band * kRows * rowStep;
-        const int rFirst = std::max(0, (v0 - bandFirst + rowStep - 1) / rowStep);
-        const int rEnd = std::min(kRows, (v1 - bandFirst + rowStep - 1) / rowStep);
-        const int vb = bandFirst + rFirst * rowStep;
-        const int rows = rEnd - rFirst;
+    // Row m of the rows visited is rowFirst + m · rowStep (a coarse part's lattice rows: those
+    // between hold no ray); band b holds rows m = b · kRows ..., its row r is vb + r · rowStep.
+    const int mLo = (v0 - rowFirst + rowStep - 1) / rowStep;
+    const int mHi = v1 > rowFirst ? (v1 - rowFirst + rowStep - 1) / rowStep : 0;
+    for (int band = firstBand; band * kRows < mHi; band += bandStep) {
+        const int m0 = std::max(mLo, band * kRows), m1 = std::min(mHi, band * kRows + kRows);
+        const int vb = rowFirst + m0 * rowStep;
+        const int rows = m1 - m0;
         if (rows <= 0) continue;
         int64_t hitLo[kRows], hitHi[kRows];
         // The rays of each row this render redoes: all, or those of the mask. The others are
@@ -1035,30 +1035,33 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     if (inner && (back.width() != width_ || back.height() != height_))
         back = Image(width_, height_);
     const int threads = std::clamp(options_.threads, 1, 64);
-    // A lattice's rows (PartRender::rowStep) and, off it, the image's last row.
+    // A lattice's rows (PartRender::rowStep, rowPhase) and, off it, the image's first and last.
     const int rowStep = std::max(1, part.rowStep);
-    const bool lastRowToo = rowStep > 1 && (height_ - 1) % rowStep != 0;
+    const int rowPhase = rowStep > 1 ? part.rowPhase & (rowStep - 1) : 0;
+    const bool firstRowToo = rowPhase != 0;
+    const bool lastRowToo = rowStep > 1 && (height_ - 1 - rowPhase) % rowStep != 0;
     auto rows = [&](int first, int step, RenderStats& stats) {
-        auto run = [&](int bandFirst, int bandStep, int rowStepOf, int rowFrom) {
+        auto run = [&](int bandFirst, int bandStep, int rowStepOf, int rowFirst, int rowEnd) {
             // Thresholds per ray only where they can differ: a whole-volume frame keeps one.
             if (inner || part.transmit) {
                 if (shade_)
-                    renderRows<true, true>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
-                                           front, back, part, stats);
+                    renderRows<true, true>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
+                                           inner, front, back, part, stats);
                 else
-                    renderRows<false, true>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
-                                            front, back, part, stats);
+                    renderRows<false, true>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
+                                            inner, front, back, part, stats);
             } else {
                 if (shade_)
-                    renderRows<true, false>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
-                                            front, back, part, stats);
+                    renderRows<true, false>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
+                                            inner, front, back, part, stats);
                 else
-                    renderRows<false, false>(bandFirst, bandStep, rowStepOf, rowFrom, outer, inner,
-                                             front, back, part, stats);
+                    renderRows<false, false>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd,
+                                             outer, inner, front, back, part, stats);
             }
         };
-        run(first, step, rowStep, 0);
-        if (lastRowToo && first == 0) run(0, 1, 1, height_ - 1);
+        run(first, step, rowStep, rowPhase, height_);
+        if (firstRowToo && first == 0) run(0, 1, 1, 0, 1);
+        if (lastRowToo && first == 0) run(0, 1, 1, height_ - 1, height_);
     };
     if (threads == 1) {
         RenderStats stats;
@@ -1116,6 +1119,24 @@ Box ShearWarp::samplesOf(const Box& voxels, bool straddling) const {
         r.size[obj] = empty ? 0 : std::max<int64_t>(hi - lo, 0);
     }
     return r;
+}
+
+std::pair<int, int> ShearWarp::latticePhases(int shift, const Box& samples) const {
+    if (shift <= 0) return {0, 0};
+    const int64_t step = int64_t{1} << shift;
+    const int64_t lo = std::clamp<int64_t>(samples.origin[axis_[2]], 0, n_[2] - 1);
+    const int64_t hi =
+        std::clamp<int64_t>(samples.origin[axis_[2]] + samples.size[axis_[2]] - 1, lo, n_[2] - 1);
+    const size_t k = static_cast<size_t>((lo + hi) / 2);
+    // Ray u samples slice k at u + floorI_[k] + fracI_[k]; a coarse voxel's middle is at
+    // m · step + (step - 1) / 2.
+    auto phase = [&](int64_t floorAt, float frac) {
+        const double want = 0.5 * static_cast<double>(step - 1) - static_cast<double>(floorAt) -
+                            static_cast<double>(frac);
+        const int64_t p = static_cast<int64_t>(std::lround(want));
+        return static_cast<int>(((p % step) + step) % step);
+    };
+    return {phase(floorI_[k], fracI_[k]), phase(floorJ_[k], fracJ_[k])};
 }
 
 Box ShearWarp::voxelsRead(const Box& samples) const {

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <utility>
 #include <vector>
 
 namespace fovea {
@@ -70,9 +71,9 @@ struct PartRender {
     // stopped, -1 where it was not cast. A change to what it reads after that step cannot move
     // its pixels (markReads).
     std::vector<int32_t>* stops = nullptr;
-    // With rays: they lie only in every rowStep-th row and the last one (a coarse part's
-    // lattice, ray_lattice.h), so only those rows are visited.
-    int rowStep = 1;
+    // With rays: they lie only in rows rowPhase + m·rowStep and the first and last rows (a
+    // coarse part's lattice, ray_lattice.h), so only those rows are visited.
+    int rowStep = 1, rowPhase = 0;
 };
 inline constexpr int32_t kStopsNever = std::numeric_limits<int32_t>::max();
 
@@ -108,6 +109,10 @@ public:
     // Voxels that no sample of `outer` outside `inner` reads (sample boxes, inner inside outer):
     // what a part between them cannot read of the inner box.
     Box voxelsUnread(const Box& inner, const Box& outer) const;
+    // The phases of a lattice of rays 2^shift apart whose rays pass through the middle of the
+    // coarse voxels of that shift (in the middle slice of sample box `samples`), so that
+    // interpolating between them does not shift the image against the voxels.
+    std::pair<int, int> latticePhases(int shift, const Box& samples) const;
 
     // Composites, for every ray, its samples inside `outer` and outside `inner` (sample boxes,
     // above; inner may be null): those before the ray meets `inner` into `front`, those
@@ -135,12 +140,12 @@ public:
 
 private:
     static constexpr int kBandRows = 8;
-    // Bands firstBand, firstBand + bandStep, ... of kBandRows rows rowStep apart, from row
-    // rowFrom on.
+    // Bands firstBand, firstBand + bandStep, ... of kBandRows of the rows rowFirst + m·rowStep
+    // before rowEnd.
     template <bool kShade, bool kPerRay>
-    void renderRows(int firstBand, int bandStep, int rowStep, int rowFrom, const Box& outer,
-                    const Box* inner, Image& front, Image& back, const PartRender& part,
-                    RenderStats& stats) const;
+    void renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
+                    const Box& outer, const Box* inner, Image& front, Image& back,
+                    const PartRender& part, RenderStats& stats) const;
     void warpRows(const Image& intermediate, Image& out, int y0, int y1,
                   const PixelWindow* changed) const;
 
