@@ -8,12 +8,15 @@
 #include "prep.h"
 #include "progressive.h"
 #include "ray_lattice.h"
+#include "raycast.h"
 #include "render_test_util.h"
 #include "schedule.h"
 #include "store.h"
 #include "test_util.h"
+#include "view.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <cstring>
 #include <gtest/gtest.h>
 #include <memory>
@@ -351,4 +354,50 @@ TEST(CoarseRays, aCoarseVolumeCastsARayPerCoarseVoxel) {
     EXPECT_GT(full, 1000);
     EXPECT_LT(some, 2 * full / (perAxis * perAxis));
     EXPECT_GT(some, full / (2 * perAxis * perAxis) / 2);
+}
+
+TEST(CoarseRays, onTheMriHeadLayerRaysLieAboutAsCloseToTheTruthAsFullRays) {
+    // The thesis setting (ch2, fovea (100,105,75) size 50), region-based to the end, 128²:
+    // against the ray-cast truth, the layer-ray image is within 2.5 dB of the full-ray one over
+    // the whole image and within 1.5 dB in the fovea window; under the surface preset within
+    // 0.5 dB (docs/rendering.md: it is closer there).
+    const auto path = fovea::testing::mriPath("ch2.nii.gz");
+    if (!path) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
+    const auto head = fovea::testing::readMri(*path);
+    ASSERT_TRUE(head);
+    auto p = prepare(*head);
+    const Store store = Store::open(p->path);
+    const FoveaRequest fovea{{100, 105, 75}, 50};
+    const Schedule schedule = makeSchedule(store.layout(), fovea, Scheme::RegionBased);
+    NodeCache cache(store);
+    LayeredVolume volume = makeLayeredVolume(store);
+    for (const auto& keys : schedule.iterations)
+        for (const NodeKey& key : keys) cache.insertFromStore(store, key, &volume);
+    for (const char* preset : {"mri-skin", "mri-grey"})
+        for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {30.0, 20.0}}) {
+            const TransferFunction tf = transferFunctionPreset(preset);
+            const View view = makeView(yaw, pitch, 128, 128);
+            const Image truth = raycast(*head, tf, view, {});
+            const PixelWindow window =
+                projectBox(makeCamera(view, store.layout().dims(), store.header().spacing),
+                           shellBoxes(store.layout(), fovea).back());
+            ASSERT_FALSE(window.empty());
+            double db[2][2];
+            for (const bool layer : {false, true}) {
+                RenderOptions options;
+                options.coarseRays = layer;
+                ProgressiveRenderer renderer(tf, view, options);
+                renderer.setFovea(store.layout(), fovea);
+                const Image& image = renderer.update(volume);
+                db[layer][0] = psnr(image, truth);
+                db[layer][1] = psnr(image, truth, window);
+            }
+            const std::string what = std::string(preset) + " " + std::to_string(yaw);
+            const bool surface = std::string(preset) == "mri-skin";
+            EXPECT_GT(db[1][0], db[0][0] - (surface ? 0.5 : 2.5)) << what;
+            EXPECT_GT(db[1][1], db[0][1] - (surface ? 0.5 : 1.5)) << what;
+            EXPECT_GT(db[1][1], 20.0) << what;
+            std::printf("%s: full rays %.2f / %.2f dB, layer rays %.2f / %.2f dB (whole / fovea)\n",
+                        what.c_str(), db[0][0], db[0][1], db[1][0], db[1][1]);
+        }
 }
