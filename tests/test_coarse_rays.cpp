@@ -401,3 +401,45 @@ TEST(CoarseRays, onTheMriHeadLayerRaysLieAboutAsCloseToTheTruthAsFullRays) {
                         what.c_str(), db[0][0], db[0][1], db[1][0], db[1][1]);
         }
 }
+
+TEST(CoarseRays, threadsChangeNoBitOfAnyIteration) {
+    // The lattice's rows, the fill's bands and the rest are split by rows or items, never by
+    // which thread takes them: 2 and 3 threads give one thread's bits, shaded and not.
+    auto p = prepare(fovea::testing::seededVolume({70, 60, 50}, VoxelType::U8, 7));
+    const Store store = Store::open(p->path);
+    const FoveaRequest fovea{{30, 25, 20}, 12};
+    int compared = 0;
+    for (Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine})
+        for (const bool shading : {false, true}) {
+            TransferFunction tf = testTf();
+            tf.shading = shading;
+            const View view = makeView(30, 20, 96, 80);
+            std::vector<LayeredVolume> volumes;
+            std::vector<std::unique_ptr<NodeCache>> caches;
+            std::vector<std::unique_ptr<ProgressiveRenderer>> renderers;
+            for (int t = 1; t <= 3; ++t) {
+                RenderOptions options = coarse(RenderOptions{});
+                options.threads = t;
+                volumes.push_back(makeLayeredVolume(store));
+                caches.push_back(std::make_unique<NodeCache>(store));
+                renderers.push_back(std::make_unique<ProgressiveRenderer>(tf, view, options));
+                renderers.back()->setFovea(store.layout(), fovea);
+            }
+            for (const auto& keys : makeSchedule(store.layout(), fovea, scheme).iterations) {
+                for (size_t r = 0; r < renderers.size(); ++r) {
+                    for (const NodeKey& key : keys)
+                        caches[r]->insertFromStore(store, key, &volumes[r]);
+                    renderers[r]->update(volumes[r]);
+                }
+                for (size_t r = 1; r < renderers.size(); ++r) {
+                    EXPECT_TRUE(sameBits(renderers[0]->image(), renderers[r]->image()))
+                        << schemeName(scheme) << (shading ? " shaded" : "") << ", threads "
+                        << r + 1;
+                    EXPECT_EQ(renderers[0]->lastUpdate().render.rays,
+                              renderers[r]->lastUpdate().render.rays);
+                    ++compared;
+                }
+            }
+        }
+    EXPECT_GT(compared, 10);
+}

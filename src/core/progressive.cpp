@@ -450,11 +450,20 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     across_[p].lattice = lattices[p];
                     across_[p].pixels = pixelsAcrossPaths(lattices[p], w, h, paths_[p]);
                 }
-                for (Image* im : {&front_[p], &back_[p]}) {
-                    if (im == &back_[p] && !inner) continue;
-                    fillBetweenLattice(*im, lattices[p], fill);
-                    refillAcrossPaths(*im, lattices[p], fill, paths_[p], across_[p].pixels);
-                }
+                // Bands of rows of each image, shared over the threads: a pixel's fill reads
+                // lattice pixels only, so any split gives the same pixels.
+                constexpr int kFillRows = 32;
+                const int bands = std::max(
+                    0, (std::min(fill.y1, h) - std::max(fill.y0, 0) + kFillRows - 1) / kFillRows);
+                const int images = inner ? 2 : 1;
+                parallelFor(int64_t{bands} * images, threads, [&](int64_t item) {
+                    Image& im = item % images == 0 ? front_[p] : back_[p];
+                    const int y0 =
+                        std::max(fill.y0, 0) + static_cast<int>(item / images) * kFillRows;
+                    const PixelWindow band{fill.x0, y0, fill.x1, std::min(y0 + kFillRows, fill.y1)};
+                    fillBetweenLattice(im, lattices[p], band);
+                    refillAcrossPaths(im, lattices[p], band, paths_[p], across_[p].pixels);
+                });
                 filled[p] = fill;
             }
         }
