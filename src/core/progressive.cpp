@@ -190,6 +190,8 @@ void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
                     row[q * 64 + __builtin_ctzll(m)] = static_cast<uint8_t>(RayPath::Through);
         }
     }
+    // The part's pixels lie in its outer box's projection: outside it, nothing to fill.
+    reach_[p] = windowOf(pathOuter_);
     pathsMade_[p] = 1;
 }
 
@@ -269,6 +271,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         paths_.resize(parts);
         pathsMade_.assign(parts, 0);
         across_.assign(parts, {});
+        reach_.assign(parts, {});
     }
     // Occlusion: parts are rendered from the outside in, each given what the front images of
     // the parts around it let through, so a ray hidden behind them stops early or is not cast.
@@ -446,6 +449,9 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
                 }
                 if (!pathsMade_[p]) markPaths(sw, p);
+                const PixelWindow& in = reach_[p];
+                fill = {std::max(fill.x0, in.x0), std::max(fill.y0, in.y0),
+                        std::min(fill.x1, in.x1), std::min(fill.y1, in.y1)};
                 if (!(across_[p].lattice == lattices[p])) {
                     across_[p].lattice = lattices[p];
                     across_[p].pixels = pixelsAcrossPaths(lattices[p], w, h, paths_[p]);

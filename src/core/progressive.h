@@ -74,6 +74,7 @@ private:
         std::vector<int32_t> pixels;
     };
     std::vector<Across> across_;
+    std::vector<PixelWindow> reach_; // per part, the pixels its rays can meet (markPaths)
     // Makes paths_[p] (when a coarse part first fills).
     void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside

@@ -221,6 +221,7 @@ std::vector<int32_t> pixelsAcrossPaths(const RayLattice& lattice, int width, int
                     if (differs) out.push_back(static_cast<int32_t>(v * width + u));
                 }
         }
+    std::sort(out.begin(), out.end());
     return out;
 }
 
@@ -228,9 +229,15 @@ void refillAcrossPaths(Image& image, const RayLattice& lattice, const PixelWindo
                        const std::vector<uint8_t>& paths, const std::vector<int32_t>& pixels) {
     const int w = image.width(), h = image.height();
     Rgba* px = image.pixels().data();
-    for (const int32_t at : pixels) {
+    // The window's rows' stretch of the (sorted) list.
+    const auto first = std::lower_bound(pixels.begin(), pixels.end(),
+                                        static_cast<int32_t>(std::max(window.y0, 0) * w));
+    const auto last =
+        std::lower_bound(first, pixels.end(), static_cast<int32_t>(std::min(window.y1, h) * w));
+    for (auto it = first; it != last; ++it) {
+        const int32_t at = *it;
         const int u = at % w, v = at / w;
-        if (u < window.x0 || u >= window.x1 || v < window.y0 || v >= window.y1) continue;
+        if (u < window.x0 || u >= window.x1) continue;
         const uint8_t mine = paths[static_cast<size_t>(at)];
         if (mine == static_cast<uint8_t>(RayPath::Misses)) {
             px[at] = Rgba{};

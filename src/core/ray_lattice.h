@@ -49,8 +49,9 @@ enum class RayPath : uint8_t { Misses = 0, Around = 1, Through = 2 };
 // interpolate together). It reads lattice rows and columns outside the window where the
 // window's pixels lie between them.
 void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window);
-// The pixels (v · width + u) off the lattice where a lattice pixel around them has a ray that goes
-// another way (paths: per pixel, RayPath): along the silhouettes of a part's boxes.
+// The pixels (v · width + u, in increasing order) off the lattice where a lattice pixel around
+// them has a ray that goes another way (paths: per pixel, RayPath): along the silhouettes of a
+// part's boxes.
 std::vector<int32_t> pixelsAcrossPaths(const RayLattice& lattice, int width, int height,
                                        const std::vector<uint8_t>& paths);
 // After fillBetweenLattice: each of `pixels` inside `window` again, from the lattice pixels
