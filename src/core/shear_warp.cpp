@@ -316,6 +316,7 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                         (t->origin[axis_[2]] >> r.s) * r.sk;
                 r.vals = t->values.data();
                 if (!t->normals.empty()) r.normals = t->normals.data();
+                r.full = r.s == 0 && n == volume.cellSide();
             }
 
     // Which bricks can show. A brick holding nothing is never visible: its samples would read
@@ -459,9 +460,11 @@ inline int lowestBit(uint64_t m) {
 // Membership of a sample in a box depends only on its integer coordinates (i, j, k): the boxes
 // become, per slice, a span of u.
 template <bool kShade, bool kPerRay>
-void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner,
+void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* innerBox,
                            Image& front, Image& back, const PartRender& part,
                            RenderStats& stats) const {
+    // A render without per-ray thresholds has no inner box: known here, its code goes.
+    const Box* const inner = kPerRay ? innerBox : nullptr;
     const RayMask* rays = part.rays;
     // Only rays within the outer box's projection can meet it.
     double uLo = std::numeric_limits<double>::max(), uHi = std::numeric_limits<double>::lowest();
@@ -514,6 +517,13 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     const int64_t cside = vol.cellSide();
     const int64_t ni = n_[0], nj = n_[1], nk = n_[2];
     const int64_t csI = 1, csJ = cellsI_, csK = cellsI_ * cellsJ_;
+    // Strides of every full-resolution tile of the cell's side (CellRef::full), in i, j, k.
+    int64_t fullStride[3];
+    {
+        const int64_t n = cside, stride[3] = {1, n, n * n};
+        for (int a = 0; a < 3; ++a) fullStride[a] = stride[axis_[a]];
+    }
+    const int64_t fsi = fullStride[0], fsj = fullStride[1], fsk = fullStride[2];
     const int64_t* fI = floorI_.data();
     const int64_t* fJ = floorJ_.data();
     const bool fwd = forward_;
@@ -533,7 +543,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     const float stopTransmit = static_cast<float>(options_.terminationTransmittance);
     RayMask* cutMask = part.cut;
     int32_t* stopsAll = part.stops ? part.stops->data() : nullptr;
-    assert(kPerRay == (inner || transmit));
+    assert(kPerRay == (innerBox || transmit));
     struct Wake {
         int32_t row, u;
     };
@@ -715,12 +725,26 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 };
                 int64_t cur = -1, lastIn = -1, border = -1;
                 Rows r1, r2;
-                // The fast path's rows j0 and j1 and the row of the samples' nearest normals
-                // (in r1's cell).
+                // The fast path: a cell and the one of row j1 both full-resolution tiles of the
+                // cell's side (CellRef::full), whose samples up to fastLast read rows j0 and j1
+                // of them (rowA, rowB) and the nearest normals' row (rowN), and at fastBorder
+                // (the cell's last column) the next cell's too (nextA, nextB, nextN).
+                const int64_t fullA = j0 * fsj + k * fsk, fullB = j1 * fsj + k * fsk;
+                const CellRef* cellsA = cells_.data() + rowCell;
+                const CellRef* cellsB = cells_.data() + rowCellB;
+                int64_t fastLast = -1, fastBorder = -1;
                 const float* rowA = nullptr;
                 const float* rowB = nullptr;
+                const float* nextA = nullptr;
+                const float* nextB = nullptr;
                 const uint16_t* rowN = nullptr;
+                const uint16_t* nextN = nullptr;
                 const int64_t nearOff = nearI ? 1 : 0;
+                // The row of a cell pair's nearest normals (null: not computed).
+                auto normalRow = [&](const CellRef& ca, const CellRef& cb) -> const uint16_t* {
+                    const CellRef& c = nearJ ? cb : ca;
+                    return c.normals ? c.normals + c.off + (nearJ ? fullB : fullA) : nullptr;
+                };
                 // A coarse cell whose tile also holds the cell of row j1: up to coarseLast its
                 // samples read four values of that one tile.
                 const CellRef* coarse = nullptr;
@@ -730,6 +754,32 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 // And the bounds of a closed-form run in it but for the coarse voxel along i.
                 int64_t coarseILo = 0, coarseIHi = 0, coarseJLo = 0, coarseJHi = 0;
                 int64_t coarseKLo = 0, coarseKHi = 0;
+                // One fast-path sample of ray `u` (bit `bitNo` of word q) from its four values and
+                // the row of its nearest normal: the general code below with everything a coarse
+                // or border sample needs left out (the same operations in the same order, so the
+                // same pixels).
+                auto fastSample = [&](int64_t q, int bitNo, int64_t u, float v00, float v10,
+                                      float v01, float v11, const uint16_t* normalAt) {
+                    const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
+                    const int bin = table.bin(val);
+                    Rgba e = entries[bin];
+                    if constexpr (kShade) {
+                        if (!opaque[bin]) return;
+                        const unsigned normal = normalAt ? *normalAt : 0u;
+                        const float d = shadeTable_[2u * normal],
+                                    sp = shadeTable_[2u * normal + 1] * e.a;
+                        e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                             std::min(e.b * d + sp, e.a), e.a};
+                        ++steps;
+                    } else {
+                        steps += opaque[bin];
+                    }
+                    Rgba& acc = inner && (met[static_cast<size_t>(q)] >> bitNo & 1) ? b[u] : f[u];
+                    const float tr = 1.0f - acc.a;
+                    acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+                    if (terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha))
+                        stopRay(q, bitNo, u);
+                };
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
                     uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
@@ -738,78 +788,74 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                     m &= bitsAt(row, base + fi + kMaskPad);
                     while (m) {
                         const int bit = lowestBit(m);
-                        m &= m - 1;
                         const int64_t u = base + bit;
                         const int64_t i0 = u + fi;
                         const int64_t ci = i0 >> cs;
                         if (ci != cur) {
                             cur = ci;
-                            lastIn = border = coarseLast = -1;
+                            lastIn = border = coarseLast = fastLast = fastBorder = -1;
                             coarse = nullptr;
-                            if (rowsOf(ci, r1)) {
-                                lastIn = std::min((ci << cs) + cside - 2, ni - 2);
-                                rowA = r1.a + r1.ra;
-                                rowB = r1.b + r1.rb;
-                                if constexpr (kShade) {
-                                    const uint16_t* n = nearJ ? r1.nb : r1.na;
-                                    rowN = n ? n + (nearJ ? r1.rb : r1.ra) : nullptr;
+                            const CellRef& ca = cellsA[ci];
+                            const CellRef& cb = cellsB[ci];
+                            const int64_t cellEnd = (ci << cs) + cside;
+                            if (!mip && ca.full && cb.full) {
+                                fastLast = std::min(cellEnd - 2, ni - 2);
+                                rowA = ca.vals + (ca.off + fullA);
+                                rowB = cb.vals + (cb.off + fullB);
+                                if constexpr (kShade) rowN = normalRow(ca, cb);
+                                if (cellEnd < ni) {
+                                    const CellRef& na = cellsA[ci + 1];
+                                    const CellRef& nb = cellsB[ci + 1];
+                                    if (na.full && nb.full) {
+                                        fastBorder = cellEnd - 1;
+                                        nextA = na.vals + (na.off + fullA);
+                                        nextB = nb.vals + (nb.off + fullB);
+                                        if constexpr (kShade) nextN = normalRow(na, nb);
+                                    }
                                 }
-                                if ((ci << cs) + cside < ni && rowsOf(ci + 1, r2))
-                                    border = (ci << cs) + cside - 1;
-                            } else {
-                                const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
-                                const CellRef& cb =
-                                    cells_[static_cast<size_t>(rowCellB + ci * csI)];
-                                if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
-                                    coarse = &ca;
-                                    coarseLast = std::min((ci << cs) + cside - 2, ni - 2);
-                                    coarseRowA =
-                                        (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
-                                    coarseRowB =
-                                        (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
-                                    const int64_t vs = int64_t{1} << ca.s;
-                                    const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
-                                    const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
-                                                  ck0 = k >> cs << cs;
-                                    coarseILo = std::max(ci0, O[0].lo);
-                                    coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
-                                    coarseJLo = std::max({vj, cj0, O[1].lo});
-                                    coarseJHi = std::min(
-                                        {vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
-                                    coarseKLo = std::max({vk, ck0, O[2].lo});
-                                    coarseKHi =
-                                        std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
-                                }
+                            } else if (rowsOf(ci, r1)) {
+                                lastIn = std::min(cellEnd - 2, ni - 2);
+                                if (cellEnd < ni && rowsOf(ci + 1, r2)) border = cellEnd - 1;
+                            } else if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
+                                coarse = &ca;
+                                coarseLast = std::min(cellEnd - 2, ni - 2);
+                                coarseRowA = (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                coarseRowB = (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                const int64_t vs = int64_t{1} << ca.s;
+                                const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
+                                const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
+                                              ck0 = k >> cs << cs;
+                                coarseILo = std::max(ci0, O[0].lo);
+                                coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
+                                coarseJLo = std::max({vj, cj0, O[1].lo});
+                                coarseJHi =
+                                    std::min({vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
+                                coarseKLo = std::max({vk, ck0, O[2].lo});
+                                coarseKHi = std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
                             }
                         }
-                        if (!mip && i0 <= lastIn) {
-                            // Inside a full-resolution cell: the general code below with
-                            // everything a coarse or border sample needs left out (the same
-                            // operations in the same order, so the same pixels).
-                            const int64_t x0 = i0 * r1.si, x1 = x0 + r1.si;
-                            ++samples;
-                            const float val =
-                                bilinear(rowA[x0], rowA[x1], rowB[x0], rowB[x1], fracI, fracJ);
-                            const int bin = table.bin(val);
-                            Rgba e = entries[bin];
-                            if constexpr (kShade) {
-                                if (!opaque[bin]) continue;
-                                const unsigned normal = rowN ? rowN[x0 + nearOff * r1.si] : 0u;
-                                const float d = shadeTable_[2u * normal],
-                                            sp = shadeTable_[2u * normal + 1] * e.a;
-                                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
-                                     std::min(e.b * d + sp, e.a), e.a};
-                                ++steps;
-                            } else {
-                                steps += opaque[bin];
+                        if (i0 <= fastLast) {
+                            // Every ray of this word whose sample is in the cell's fast part.
+                            const int lim = static_cast<int>(fastLast - i0) + bit;
+                            const uint64_t run = lim >= 63 ? m : m & ((uint64_t{2} << lim) - 1);
+                            m &= ~run;
+                            samples += __builtin_popcountll(run);
+                            const int64_t xBase = (base + fi) * fsi;
+                            for (uint64_t w = run; w; w &= w - 1) {
+                                const int bw = lowestBit(w);
+                                const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
+                                fastSample(q, bw, base + bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
+                                           kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
                             }
-                            Rgba& acc =
-                                inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
-                            const float tr = 1.0f - acc.a;
-                            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
-                                   acc.a + tr * e.a};
-                            if (terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha))
-                                stopRay(q, bit, u);
+                            continue;
+                        }
+                        m &= m - 1;
+                        if (i0 == fastBorder) {
+                            ++samples;
+                            const int64_t x0 = i0 * fsi, x1 = x0 + fsi;
+                            const uint16_t* n = nearI ? nextN : rowN;
+                            fastSample(q, bit, u, rowA[x0], nextA[x1], rowB[x0], nextB[x1],
+                                       kShade && n ? n + (nearI ? x1 : x0) : nullptr);
                             continue;
                         }
                         float val;

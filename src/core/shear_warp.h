@@ -152,6 +152,9 @@ private:
         const uint16_t* normals = nullptr;
         int64_t off = 0, si = 0, sj = 0, sk = 0;
         int s = 0;
+        // A full-resolution tile of the cell's side: its strides are every such tile's, so the
+        // fast path needs only vals + off.
+        bool full = false;
         int64_t index(int64_t i, int64_t j, int64_t k) const {
             return (i >> s) * si + (j >> s) * sj + (k >> s) * sk + off;
         }
