@@ -13,6 +13,10 @@
 #include <system_error>
 #include <thread>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace fovea {
 
 namespace {
@@ -764,13 +768,44 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                     const int bin = table.bin(val);
                     Rgba e = entries[bin];
                     if constexpr (kShade) {
-                        if (!opaque[bin]) return;
                         const unsigned normal = normalAt ? *normalAt : 0u;
+#if defined(__SSE2__)
+                        // The lines below, the colour's three channels at once (min(e.a, x) is
+                        // std::min(x, e.a), and alpha is kept as it is): the same pixels. A
+                        // transparent sample is lit and composited too (its entry is 0 and stays
+                        // 0, so the pixel does not move): no branch on the data, which no
+                        // predictor would guess, now that lighting costs a few vector operations.
+                        Rgba& acc =
+                            inner && (met[static_cast<size_t>(q)] >> bitNo & 1) ? b[u] : f[u];
+                        const __m128 ev = _mm_loadu_ps(&e.r);
+                        const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
+                        const __m128 ds = _mm_castsi128_ps(_mm_loadl_epi64(
+                            reinterpret_cast<const __m128i*>(shadeTable_ + 2u * normal)));
+                        const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(0, 0, 0, 0));
+                        const __m128 sp =
+                            _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(1, 1, 1, 1)), ea);
+                        const __m128 lit = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
+                        const __m128 rgb = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
+                        const __m128 el = _mm_or_ps(_mm_and_ps(rgb, lit), _mm_andnot_ps(rgb, ev));
+                        __m128 av = _mm_loadu_ps(&acc.r);
+                        const __m128 tr = _mm_sub_ps(
+                            _mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+                        av = _mm_add_ps(av, _mm_mul_ps(tr, el));
+                        _mm_storeu_ps(&acc.r, av);
+                        steps += opaque[bin];
+                        if (terminate &&
+                            _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3))) >=
+                                (kPerRay ? stopRow[u - u0] : stopAlpha))
+                            stopRay(q, bitNo, u);
+                        return;
+#else
+                        if (!opaque[bin]) return;
                         const float d = shadeTable_[2u * normal],
                                     sp = shadeTable_[2u * normal + 1] * e.a;
                         e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
                              std::min(e.b * d + sp, e.a), e.a};
                         ++steps;
+#endif
                     } else {
                         steps += opaque[bin];
                     }
