@@ -456,6 +456,220 @@ inline int lowestBit(uint64_t m) {
 
 } // namespace
 
+namespace {
+
+// One row of rays in one slice, the samples in full-resolution cells (ShearWarp::CellRef::full):
+// renderRows' fast path, a function of its own so that its few values stay in registers (in
+// renderRows, with the general path around it, most of them lived on the stack). The same
+// operations in the same order as the general path, so the same pixels.
+template <class Cell> struct FastRow {
+    // The cells of rows j0 and j1 (index ci) and where rows j0, j1 of slice k are in a full tile
+    // (value (i, j, k) at vals[off + i·fsi + j·fsj + k·fsk]).
+    const Cell* cellsA = nullptr;
+    const Cell* cellsB = nullptr;
+    int64_t fullA = 0, fullB = 0, fsi = 1;
+    int cs = 0;
+    int64_t ni = 0;
+    float fracI = 0, fracJ = 0;
+    bool nearI = false, nearJ = false;
+    ClassifyTable::Binning binning;
+    const Rgba* entries = nullptr;
+    const uint8_t* opaque = nullptr;
+    const float* shadeTable = nullptr;
+    // The row's rays: front and (null without an inner box) back pixels, going and met bits,
+    // per-ray thresholds (from u0) or one.
+    Rgba* f = nullptr;
+    Rgba* b = nullptr;
+    uint64_t* go = nullptr;
+    uint64_t* met = nullptr;
+    const float* stopRow = nullptr;
+    float stopAlpha = 1;
+    bool terminate = false;
+    int64_t u0 = 0;
+    // What a stop writes: the slice (stops), and the cut mask where the parts in front let
+    // less than everything through.
+    int32_t* stopsRow = nullptr;
+    int32_t t = 0;
+    const float* transmitRow = nullptr;
+    uint64_t* cutRow = nullptr;
+};
+
+// The samples of rays [wa, wb) but [ia, ib) of the row still going, in visible bricks
+// (`visible`, bit i + visibleOff), that lie in full cells; the bits of those left for the general
+// path go to rest (per word, from u0), and it returns whether there are any.
+template <bool kShade, bool kPerRay, class Cell>
+bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t ib,
+             const uint64_t* visible, int64_t visibleOff, int64_t fi, uint64_t* rest,
+             int64_t& samplesOut, int64_t& stepsOut) {
+    // Locals, not a's fields: the pixel stores could alias those, and would reload them.
+    const Cell* const cellsA = a.cellsA;
+    const Cell* const cellsB = a.cellsB;
+    const int64_t fullA = a.fullA, fullB = a.fullB, fsi = a.fsi, ni = a.ni, u0 = a.u0;
+    const int cs = a.cs;
+    const int64_t cside = int64_t{1} << cs;
+    const float fracI = a.fracI, fracJ = a.fracJ, stopAlpha = a.stopAlpha;
+    const bool nearI = a.nearI, nearJ = a.nearJ, terminate = a.terminate;
+    const ClassifyTable::Binning binning = a.binning;
+    const Rgba* const entries = a.entries;
+    const uint8_t* const opaque = a.opaque;
+    const float* const shadeTable = a.shadeTable;
+    Rgba* const f = a.f;
+    Rgba* const b = kPerRay ? a.b : nullptr;
+    uint64_t* const go = a.go;
+    uint64_t* const met = a.met;
+    const float* const stopRow = a.stopRow;
+    int32_t* const stopsRow = a.stopsRow;
+    const int32_t t = a.t;
+    const float* const transmitRow = a.transmitRow;
+    uint64_t* const cutRow = a.cutRow;
+    const int64_t nearOff = nearI ? 1 : 0;
+    int64_t samples = 0, steps = 0;
+    bool anyRest = false;
+    for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+        const int64_t base = u0 + 64 * q;
+        uint64_t m = go[q] & spanBits(base, wa, wb);
+        if (ia < ib) m &= ~spanBits(base, ia, ib);
+        if (m) m &= bitsAt(visible, base + visibleOff);
+        uint64_t left = 0;
+        // One sample of ray base + bitNo from its four values and its nearest normal.
+        auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
+                          const uint16_t* normalAt) {
+            const int64_t u = base + bitNo;
+            const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
+            // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
+            // they compile to two instructions rather than two branches.
+            const int bin =
+                static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
+                                          static_cast<float>(ClassifyTable::kBins - 1)));
+            Rgba& acc = b && (met[q] >> bitNo & 1) ? b[u] : f[u];
+            float alpha;
+            if constexpr (kShade) {
+                const unsigned normal = normalAt ? *normalAt : 0u;
+#if defined(__SSE2__)
+                // The lines below, the colour's three channels at once (min(e.a, x) is
+                // std::min(x, e.a), and alpha is kept as it is). A transparent sample is lit and
+                // composited too (its entry is 0 and stays 0, so the pixel does not move): no
+                // branch on the data, which no predictor would guess.
+                const __m128 ev = _mm_loadu_ps(&entries[bin].r);
+                const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
+                const __m128 ds = _mm_castsi128_ps(
+                    _mm_loadl_epi64(reinterpret_cast<const __m128i*>(shadeTable + 2u * normal)));
+                const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(0, 0, 0, 0));
+                const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(1, 1, 1, 1)), ea);
+                const __m128 lit = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
+                const __m128 rgb = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
+                const __m128 el = _mm_or_ps(_mm_and_ps(rgb, lit), _mm_andnot_ps(rgb, ev));
+                __m128 av = _mm_loadu_ps(&acc.r);
+                const __m128 tr =
+                    _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+                av = _mm_add_ps(av, _mm_mul_ps(tr, el));
+                _mm_storeu_ps(&acc.r, av);
+                steps += opaque[bin];
+                alpha = _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+#else
+                if (!opaque[bin]) return;
+                Rgba e = entries[bin];
+                const float d = shadeTable[2u * normal], sp = shadeTable[2u * normal + 1] * e.a;
+                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                     std::min(e.b * d + sp, e.a), e.a};
+                ++steps;
+                const float tr = 1.0f - acc.a;
+                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+                alpha = acc.a;
+#endif
+            } else {
+                (void)normalAt;
+                const Rgba& e = entries[bin];
+                steps += opaque[bin];
+                const float tr = 1.0f - acc.a;
+                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+                alpha = acc.a;
+            }
+            if (terminate && alpha >= (kPerRay ? stopRow[u - u0] : stopAlpha)) {
+                // Done with this part (renderRows' stopRay).
+                go[q] &= ~(uint64_t{1} << bitNo);
+                met[q] |= uint64_t{1} << bitNo;
+                if (stopsRow) stopsRow[u] = t;
+                if (cutRow && transmitRow && transmitRow[u] < 1.0f)
+                    cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+            }
+        };
+        while (m) {
+            const int64_t i0 = base + lowestBit(m) + fi;
+            const int64_t ci = i0 >> cs;
+            // This cell's bits of the word.
+            const int64_t cellEnd = (ci << cs) + cside;
+            const int64_t lastBit = cellEnd - 1 - fi - base;
+            const uint64_t cellBits = lastBit >= 63 ? m : m & ((uint64_t{2} << lastBit) - 1);
+            m &= ~cellBits;
+            const Cell& ca = cellsA[ci];
+            const Cell& cb = cellsB[ci];
+            if (!ca.full || !cb.full) {
+                left |= cellBits;
+                continue;
+            }
+            // Up to fastLast the four values are in this cell's rows; at the cell's last column
+            // in the next cell's too.
+            const int64_t fastLast = std::min(cellEnd - 2, ni - 2);
+            const float* rowA = ca.vals + (ca.off + fullA);
+            const float* rowB = cb.vals + (cb.off + fullB);
+            const uint16_t* rowN = nullptr;
+            if constexpr (kShade) {
+                const Cell& c = nearJ ? cb : ca;
+                if (c.normals) rowN = c.normals + c.off + (nearJ ? fullB : fullA);
+            }
+            const int64_t fastBit = fastLast - fi - base;
+            const uint64_t run = fastBit < 0     ? 0
+                                 : fastBit >= 63 ? cellBits
+                                                 : cellBits & ((uint64_t{2} << fastBit) - 1);
+            const int64_t xBase = (base + fi) * fsi;
+            for (uint64_t w = run; w; w &= w - 1) {
+                // Counted here: the baseline x86-64 has no popcount instruction.
+                ++samples;
+                const int bw = lowestBit(w);
+                const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
+                sample(bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
+                       kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
+            }
+            uint64_t cellLeft = cellBits & ~run;
+            if (!cellLeft) continue;
+            // What is left is the cell's last column, or the volume's.
+            const int64_t border = cellEnd - 1;
+            const int64_t borderBit = border - fi - base;
+            if (border + 1 < ni && borderBit <= 63 && (cellLeft >> borderBit & 1)) {
+                const Cell& na = cellsA[ci + 1];
+                const Cell& nb = cellsB[ci + 1];
+                if (na.full && nb.full) {
+                    cellLeft &= ~(uint64_t{1} << borderBit);
+                    ++samples;
+                    const float* nextA = na.vals + (na.off + fullA);
+                    const float* nextB = nb.vals + (nb.off + fullB);
+                    const int64_t x0 = border * fsi, x1 = x0 + fsi;
+                    const uint16_t* n = nullptr;
+                    if constexpr (kShade) {
+                        if (nearI) {
+                            const Cell& c = nearJ ? nb : na;
+                            if (c.normals) n = c.normals + c.off + (nearJ ? fullB : fullA) + x1;
+                        } else if (rowN) {
+                            n = rowN + x0;
+                        }
+                    }
+                    sample(static_cast<int>(borderBit), rowA[x0], nextA[x1], rowB[x0], nextB[x1],
+                           n);
+                }
+            }
+            left |= cellLeft;
+        }
+        rest[q] = left;
+        anyRest |= left != 0;
+    }
+    samplesOut += samples;
+    stepsOut += steps;
+    return anyRest;
+}
+
+} // namespace
+
 // Rays are taken a row of the intermediate image at a time and, within the row, slice by slice
 // in traversal order: in slice k every ray of row v reads the same two voxel rows (j, j + 1),
 // so which rays have a visible sample there is the brick row's bits, shifted by the slice's
@@ -557,6 +771,23 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
 
     // Rays asleep in a closed-form run, to be woken at a later slice.
     int64_t asleep = 0;
+    // The fast path's (fastRow) values that hold for the whole render, and the bits per word it
+    // leaves to the general path.
+    FastRow<CellRef> fast;
+    fast.fsi = fsi;
+    fast.cs = cs;
+    fast.ni = ni;
+    fast.binning = ClassifyTable::binning(vol.valueMin(), vol.valueMax());
+    assert(table.bin(0.5f * (vol.valueMin() + vol.valueMax())) ==
+               ClassifyTable::binOf(0.5f * (vol.valueMin() + vol.valueMax()), fast.binning) &&
+           table.bin(vol.valueMax()) == ClassifyTable::binOf(vol.valueMax(), fast.binning));
+    fast.entries = entries;
+    fast.opaque = opaque;
+    fast.shadeTable = shadeTable_;
+    fast.stopAlpha = stopAlpha;
+    fast.terminate = terminate;
+    fast.u0 = u0;
+    std::vector<uint64_t> restAll(static_cast<size_t>(words));
     for (int band = firstBand; band * kRows < v1; band += bandStep) {
         const int vb = std::max(v0, band * kRows);
         const int rows = std::min(band * kRows + kRows, v1) - vb;
@@ -700,12 +931,47 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 const float fracI = fracI_[static_cast<size_t>(k)];
                 const float fracJ = fracJ_[static_cast<size_t>(k)];
                 const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
-                // Full-resolution cells read directly: rows j0 and j1 of the sample's cell (A,
-                // B) and, for a sample on its last column, of the next cell along i (A2, B2).
-                // Anything else (coarse, not held, clamped at the volume's end along i) takes
-                // the general path.
+                // The cells of rows j0 and j1. Samples in full-resolution cells (both rows) go
+                // through fastRow; anything else (coarse, not held, clamped at the volume's end
+                // along i, MIP) takes the general path below.
                 const int64_t rowCell = (j0 >> cs) * csJ + (k >> cs) * csK;
                 const int64_t rowCellB = (j1 >> cs) * csJ + (k >> cs) * csK;
+                // The samples in full cells first; the rest below.
+                uint64_t* rest = restAll.data();
+                bool anyRest = false;
+                if (mip) {
+                    for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+                        const int64_t base = u0 + 64 * q;
+                        uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
+                        if (ia < ib) m &= ~spanBits(base, ia, ib);
+                        if (m) m &= bitsAt(row, base + fi + kMaskPad);
+                        rest[q] = m;
+                        anyRest |= m != 0;
+                    }
+                } else {
+                    fast.cellsA = cells_.data() + rowCell;
+                    fast.cellsB = cells_.data() + rowCellB;
+                    fast.fullA = j0 * fsj + k * fsk;
+                    fast.fullB = j1 * fsj + k * fsk;
+                    fast.fracI = fracI;
+                    fast.fracJ = fracJ;
+                    fast.nearI = nearI;
+                    fast.nearJ = nearJ;
+                    fast.f = f;
+                    fast.b = b;
+                    fast.go = go;
+                    fast.met = met;
+                    fast.stopRow = stopRow;
+                    fast.stopsRow = stopsAll ? stopsAll + v * int64_t{width_} : nullptr;
+                    fast.t = static_cast<int32_t>(t);
+                    fast.transmitRow = transmit ? transmit + v * int64_t{width_} : nullptr;
+                    fast.cutRow =
+                        cutMask ? cutMask->bits.data() + static_cast<size_t>(v) * cutMask->words
+                                : nullptr;
+                    anyRest = fastRow<kShade, kPerRay>(fast, wa, wb, ia, ib, row, fi + kMaskPad, fi,
+                                                       rest, samples, steps);
+                }
+                if (!anyRest) continue;
                 struct Rows {
                     const float* a = nullptr;
                     const float* b = nullptr;
@@ -729,26 +995,6 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 };
                 int64_t cur = -1, lastIn = -1, border = -1;
                 Rows r1, r2;
-                // The fast path: a cell and the one of row j1 both full-resolution tiles of the
-                // cell's side (CellRef::full), whose samples up to fastLast read rows j0 and j1
-                // of them (rowA, rowB) and the nearest normals' row (rowN), and at fastBorder
-                // (the cell's last column) the next cell's too (nextA, nextB, nextN).
-                const int64_t fullA = j0 * fsj + k * fsk, fullB = j1 * fsj + k * fsk;
-                const CellRef* cellsA = cells_.data() + rowCell;
-                const CellRef* cellsB = cells_.data() + rowCellB;
-                int64_t fastLast = -1, fastBorder = -1;
-                const float* rowA = nullptr;
-                const float* rowB = nullptr;
-                const float* nextA = nullptr;
-                const float* nextB = nullptr;
-                const uint16_t* rowN = nullptr;
-                const uint16_t* nextN = nullptr;
-                const int64_t nearOff = nearI ? 1 : 0;
-                // The row of a cell pair's nearest normals (null: not computed).
-                auto normalRow = [&](const CellRef& ca, const CellRef& cb) -> const uint16_t* {
-                    const CellRef& c = nearJ ? cb : ca;
-                    return c.normals ? c.normals + c.off + (nearJ ? fullB : fullA) : nullptr;
-                };
                 // A coarse cell whose tile also holds the cell of row j1: up to coarseLast its
                 // samples read four values of that one tile.
                 const CellRef* coarse = nullptr;
@@ -762,65 +1008,9 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 // the row of its nearest normal: the general code below with everything a coarse
                 // or border sample needs left out (the same operations in the same order, so the
                 // same pixels).
-                auto fastSample = [&](int64_t q, int bitNo, int64_t u, float v00, float v10,
-                                      float v01, float v11, const uint16_t* normalAt) {
-                    const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
-                    const int bin = table.bin(val);
-                    Rgba e = entries[bin];
-                    if constexpr (kShade) {
-                        const unsigned normal = normalAt ? *normalAt : 0u;
-#if defined(__SSE2__)
-                        // The lines below, the colour's three channels at once (min(e.a, x) is
-                        // std::min(x, e.a), and alpha is kept as it is): the same pixels. A
-                        // transparent sample is lit and composited too (its entry is 0 and stays
-                        // 0, so the pixel does not move): no branch on the data, which no
-                        // predictor would guess, now that lighting costs a few vector operations.
-                        Rgba& acc =
-                            inner && (met[static_cast<size_t>(q)] >> bitNo & 1) ? b[u] : f[u];
-                        const __m128 ev = _mm_loadu_ps(&e.r);
-                        const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
-                        const __m128 ds = _mm_castsi128_ps(_mm_loadl_epi64(
-                            reinterpret_cast<const __m128i*>(shadeTable_ + 2u * normal)));
-                        const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(0, 0, 0, 0));
-                        const __m128 sp =
-                            _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(1, 1, 1, 1)), ea);
-                        const __m128 lit = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
-                        const __m128 rgb = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
-                        const __m128 el = _mm_or_ps(_mm_and_ps(rgb, lit), _mm_andnot_ps(rgb, ev));
-                        __m128 av = _mm_loadu_ps(&acc.r);
-                        const __m128 tr = _mm_sub_ps(
-                            _mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
-                        av = _mm_add_ps(av, _mm_mul_ps(tr, el));
-                        _mm_storeu_ps(&acc.r, av);
-                        steps += opaque[bin];
-                        if (terminate &&
-                            _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3))) >=
-                                (kPerRay ? stopRow[u - u0] : stopAlpha))
-                            stopRay(q, bitNo, u);
-                        return;
-#else
-                        if (!opaque[bin]) return;
-                        const float d = shadeTable_[2u * normal],
-                                    sp = shadeTable_[2u * normal + 1] * e.a;
-                        e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
-                             std::min(e.b * d + sp, e.a), e.a};
-                        ++steps;
-#endif
-                    } else {
-                        steps += opaque[bin];
-                    }
-                    Rgba& acc = inner && (met[static_cast<size_t>(q)] >> bitNo & 1) ? b[u] : f[u];
-                    const float tr = 1.0f - acc.a;
-                    acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
-                    if (terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha))
-                        stopRay(q, bitNo, u);
-                };
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
-                    uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
-                    if (ia < ib) m &= ~spanBits(base, ia, ib);
-                    if (!m) continue;
-                    m &= bitsAt(row, base + fi + kMaskPad);
+                    uint64_t m = rest[q];
                     while (m) {
                         const int bit = lowestBit(m);
                         const int64_t u = base + bit;
@@ -828,27 +1018,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                         const int64_t ci = i0 >> cs;
                         if (ci != cur) {
                             cur = ci;
-                            lastIn = border = coarseLast = fastLast = fastBorder = -1;
+                            lastIn = border = coarseLast = -1;
                             coarse = nullptr;
-                            const CellRef& ca = cellsA[ci];
-                            const CellRef& cb = cellsB[ci];
+                            const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
+                            const CellRef& cb = cells_[static_cast<size_t>(rowCellB + ci * csI)];
                             const int64_t cellEnd = (ci << cs) + cside;
-                            if (!mip && ca.full && cb.full) {
-                                fastLast = std::min(cellEnd - 2, ni - 2);
-                                rowA = ca.vals + (ca.off + fullA);
-                                rowB = cb.vals + (cb.off + fullB);
-                                if constexpr (kShade) rowN = normalRow(ca, cb);
-                                if (cellEnd < ni) {
-                                    const CellRef& na = cellsA[ci + 1];
-                                    const CellRef& nb = cellsB[ci + 1];
-                                    if (na.full && nb.full) {
-                                        fastBorder = cellEnd - 1;
-                                        nextA = na.vals + (na.off + fullA);
-                                        nextB = nb.vals + (nb.off + fullB);
-                                        if constexpr (kShade) nextN = normalRow(na, nb);
-                                    }
-                                }
-                            } else if (rowsOf(ci, r1)) {
+                            if (rowsOf(ci, r1)) {
                                 lastIn = std::min(cellEnd - 2, ni - 2);
                                 if (cellEnd < ni && rowsOf(ci + 1, r2)) border = cellEnd - 1;
                             } else if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
@@ -869,30 +1044,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                                 coarseKHi = std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
                             }
                         }
-                        if (i0 <= fastLast) {
-                            // Every ray of this word whose sample is in the cell's fast part.
-                            const int lim = static_cast<int>(fastLast - i0) + bit;
-                            const uint64_t run = lim >= 63 ? m : m & ((uint64_t{2} << lim) - 1);
-                            m &= ~run;
-                            samples += __builtin_popcountll(run);
-                            const int64_t xBase = (base + fi) * fsi;
-                            for (uint64_t w = run; w; w &= w - 1) {
-                                const int bw = lowestBit(w);
-                                const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
-                                fastSample(q, bw, base + bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
-                                           kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
-                            }
-                            continue;
-                        }
                         m &= m - 1;
-                        if (i0 == fastBorder) {
-                            ++samples;
-                            const int64_t x0 = i0 * fsi, x1 = x0 + fsi;
-                            const uint16_t* n = nearI ? nextN : rowN;
-                            fastSample(q, bit, u, rowA[x0], nextA[x1], rowB[x0], nextB[x1],
-                                       kShade && n ? n + (nearI ? x1 : x0) : nullptr);
-                            continue;
-                        }
                         float val;
                         int64_t count = 1;
                         // Where the sample's normal is, read only if the sample shows.
