@@ -523,6 +523,9 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     const float* const transmitRow = a.transmitRow;
     uint64_t* const cutRow = a.cutRow;
     const int64_t nearOff = nearI ? 1 : 0;
+    // Four lanes of columns (below) where a row is contiguous and a word holds a cell's columns.
+    const bool fourLanes = fsi == 1 && cs >= 2 && cs <= 6;
+    (void)fourLanes;
     int64_t samples = 0, steps = 0;
     bool anyRest = false;
     for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
@@ -532,15 +535,9 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
         if (m) m &= bitsAt(visible, base + visibleOff);
         uint64_t left = 0;
         // One sample of ray base + bitNo from its four values and its nearest normal.
-        auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
-                          const uint16_t* normalAt) {
+        // Composites bin `bin` into ray base + bitNo.
+        auto composite = [&](int bitNo, int bin, const uint16_t* normalAt) {
             const int64_t u = base + bitNo;
-            const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
-            // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
-            // they compile to two instructions rather than two branches.
-            const int bin =
-                static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
-                                          static_cast<float>(ClassifyTable::kBins - 1)));
             Rgba& acc = b && (met[q] >> bitNo & 1) ? b[u] : f[u];
             float alpha;
             if constexpr (kShade) {
@@ -594,6 +591,17 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                     cutRow[u >> 6] |= uint64_t{1} << (u & 63);
             }
         };
+        // One sample from its four values.
+        auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
+                          const uint16_t* normalAt) {
+            const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
+            // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
+            // they compile to two instructions rather than two branches.
+            const int bin =
+                static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
+                                          static_cast<float>(ClassifyTable::kBins - 1)));
+            composite(bitNo, bin, normalAt);
+        };
         while (m) {
             const int64_t i0 = base + lowestBit(m) + fi;
             const int64_t ci = i0 >> cs;
@@ -622,14 +630,64 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
             const uint64_t run = fastBit < 0     ? 0
                                  : fastBit >= 63 ? cellBits
                                                  : cellBits & ((uint64_t{2} << fastBit) - 1);
-            const int64_t xBase = (base + fi) * fsi;
-            for (uint64_t w = run; w; w &= w - 1) {
-                // Counted here: the baseline x86-64 has no popcount instruction.
-                ++samples;
-                const int bw = lowestBit(w);
-                const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
-                sample(bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
-                       kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
+#if defined(__SSE2__)
+            if (fourLanes && run) {
+                // Consecutive rays read consecutive voxels: the cell's columns four at a time,
+                // bilinear and bin in four lanes (the same operations per lane as sample(), and
+                // _mm_max_ps / _mm_min_ps clamp to the same bins as std::max / std::min), then
+                // each ray of the run composites its lane.
+                const int64_t cellStart = ci << cs;
+                const int64_t shift = cellStart - fi - base; // the word's bit of column 0
+                uint64_t columns = shift >= 0 ? run >> shift : run << -shift;
+                const __m128 fi4 = _mm_set1_ps(fracI), fj4 = _mm_set1_ps(fracJ);
+                const __m128 lo4 = _mm_set1_ps(binning.lo), scale4 = _mm_set1_ps(binning.scale);
+                const __m128 half4 = _mm_set1_ps(0.5f), zero4 = _mm_setzero_ps();
+                const __m128 top4 = _mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1));
+                while (columns) {
+                    const int64_t c0 = lowestBit(columns) & ~3;
+                    const uint64_t lanes = columns >> c0 & 15;
+                    columns &= ~(uint64_t{15} << c0);
+                    const float* pa = rowA + cellStart + c0;
+                    const float* pb = rowB + cellStart + c0;
+                    const __m128 a0 = _mm_loadu_ps(pa), b0 = _mm_loadu_ps(pb);
+                    __m128 a1, b1;
+                    if (c0 + 4 < cside) {
+                        a1 = _mm_loadu_ps(pa + 1);
+                        b1 = _mm_loadu_ps(pb + 1);
+                    } else {
+                        // The row's last four: their + 1 neighbours are in it but for the last
+                        // lane's, which no fast sample takes (it is the cell's border).
+                        a1 = _mm_shuffle_ps(a0, a0, _MM_SHUFFLE(3, 3, 2, 1));
+                        b1 = _mm_shuffle_ps(b0, b0, _MM_SHUFFLE(3, 3, 2, 1));
+                    }
+                    const __m128 top = _mm_add_ps(a0, _mm_mul_ps(fi4, _mm_sub_ps(a1, a0)));
+                    const __m128 bottom = _mm_add_ps(b0, _mm_mul_ps(fi4, _mm_sub_ps(b1, b0)));
+                    const __m128 val = _mm_add_ps(top, _mm_mul_ps(fj4, _mm_sub_ps(bottom, top)));
+                    const __m128 x = _mm_add_ps(_mm_mul_ps(_mm_sub_ps(val, lo4), scale4), half4);
+                    alignas(16) int32_t bins[4];
+                    _mm_store_si128(reinterpret_cast<__m128i*>(bins),
+                                    _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(x, zero4), top4)));
+                    for (uint64_t l = lanes; l; l &= l - 1) {
+                        ++samples;
+                        const int lane = lowestBit(l);
+                        const int bitNo = static_cast<int>(c0 + lane + shift);
+                        composite(bitNo, bins[lane],
+                                  kShade && rowN ? rowN + cellStart + c0 + lane + nearOff
+                                                 : nullptr);
+                    }
+                }
+            } else
+#endif
+            {
+                const int64_t xBase = (base + fi) * fsi;
+                for (uint64_t w = run; w; w &= w - 1) {
+                    // Counted here: the baseline x86-64 has no popcount instruction.
+                    ++samples;
+                    const int bw = lowestBit(w);
+                    const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
+                    sample(bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
+                           kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
+                }
             }
             uint64_t cellLeft = cellBits & ~run;
             if (!cellLeft) continue;
