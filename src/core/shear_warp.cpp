@@ -468,6 +468,7 @@ template <class Cell> struct FastRow {
     const Cell* cellsA = nullptr;
     const Cell* cellsB = nullptr;
     int64_t fullA = 0, fullB = 0, fsi = 1;
+    int64_t ahead = 0; // the next slice in traversal order, in values (k stride)
     int cs = 0;
     int64_t ni = 0;
     float fracI = 0, fracJ = 0;
@@ -525,12 +526,21 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     const int64_t nearOff = nearI ? 1 : 0;
     // Four lanes of columns (below) where a row is contiguous and a word holds a cell's columns.
     const bool fourLanes = fsi == 1 && cs >= 2 && cs <= 6;
+    // Where a row is contiguous, its next slice's rows are prefetched (`ahead`: values from here
+    // to there).
+    const int64_t ahead = fsi == 1 ? a.ahead : 0;
     (void)fourLanes;
     int64_t samples = 0, steps = 0;
     bool anyRest = false;
     for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+        // Most words of a row are done (their rays opaque) a few slices into the head.
+        uint64_t m = go[q];
+        if (!m) {
+            rest[q] = 0;
+            continue;
+        }
         const int64_t base = u0 + 64 * q;
-        uint64_t m = go[q] & spanBits(base, wa, wb);
+        m &= spanBits(base, wa, wb);
         if (ia < ib) m &= ~spanBits(base, ia, ib);
         if (m) m &= bitsAt(visible, base + visibleOff);
         uint64_t left = 0;
@@ -625,6 +635,18 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
             if constexpr (kShade) {
                 const Cell& c = nearJ ? cb : ca;
                 if (c.normals) rowN = c.normals + c.off + (nearJ ? fullB : fullA);
+            }
+            if (ahead) {
+                // The rows this ray row reads in the next slice are in the same cells, or next
+                // to them: asked for now, they have arrived when it gets there.
+                const int64_t x = (ci << cs) + ahead;
+                __builtin_prefetch(rowA + x);
+                __builtin_prefetch(rowA + x + cside - 1);
+                if constexpr (kShade)
+                    if (rowN) {
+                        __builtin_prefetch(rowN + x);
+                        __builtin_prefetch(rowN + x + cside - 1);
+                    }
             }
             const int64_t fastBit = fastLast - fi - base;
             const uint64_t run = fastBit < 0     ? 0
@@ -833,6 +855,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     // leaves to the general path.
     FastRow<CellRef> fast;
     fast.fsi = fsi;
+    fast.ahead = forward_ ? fsk : -fsk;
     fast.cs = cs;
     fast.ni = ni;
     fast.binning = ClassifyTable::binning(vol.valueMin(), vol.valueMax());
