@@ -759,7 +759,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
 // become, per slice, a span of u.
 template <bool kShade, bool kPerRay>
 void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const Box* innerBox,
-                           Image& front, Image& back, const PartRender& part,
+                           Image& front, Image& back, const PartRender& part, bool cleared,
                            RenderStats& stats) const {
     // A render without per-ray thresholds has no inner box: known here, its code goes.
     const Box* const inner = kPerRay ? innerBox : nullptr;
@@ -919,9 +919,11 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                     }
                 }
             if (!rays) {
-                std::fill(f + u0, f + u1, Rgba{});
-                if (b) std::fill(b + u0, b + u1, Rgba{});
-            } else {
+                if (!cleared) {
+                    std::fill(f + u0, f + u1, Rgba{});
+                    if (b) std::fill(b + u0, b + u1, Rgba{});
+                }
+            } else if (!cleared) {
                 for (int64_t q = 0; q < words; ++q)
                     for (uint64_t m = go[q]; m; m &= m - 1) {
                         const int64_t u = u0 + 64 * q + lowestBit(m);
@@ -1332,22 +1334,35 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     assert(!part.cut || (part.cut->width == width_ && part.cut->height == height_));
     assert(!part.transmit || part.transmit->size() == static_cast<size_t>(width_) * height_);
     assert(!part.stops || part.stops->size() == static_cast<size_t>(width_) * height_);
-    if (front.width() != width_ || front.height() != height_) front = Image(width_, height_);
-    if (inner && (back.width() != width_ || back.height() != height_))
-        back = Image(width_, height_);
+    // Images made here are all zero: every ray's pixels start cleared.
+    bool cleared = true;
+    if (front.width() != width_ || front.height() != height_)
+        front = Image(width_, height_);
+    else
+        cleared = false;
+    if (inner) {
+        if (back.width() != width_ || back.height() != height_)
+            back = Image(width_, height_);
+        else
+            cleared = false;
+    }
     const int threads = std::clamp(options_.threads, 1, 64);
     auto rows = [&](int first, int step, RenderStats& stats) {
         // Thresholds per ray only where they can differ: a whole-volume frame keeps one.
         if (inner || part.transmit) {
             if (shade_)
-                renderRows<true, true>(first, step, outer, inner, front, back, part, stats);
+                renderRows<true, true>(first, step, outer, inner, front, back, part, cleared,
+                                       stats);
             else
-                renderRows<false, true>(first, step, outer, inner, front, back, part, stats);
+                renderRows<false, true>(first, step, outer, inner, front, back, part, cleared,
+                                        stats);
         } else {
             if (shade_)
-                renderRows<true, false>(first, step, outer, inner, front, back, part, stats);
+                renderRows<true, false>(first, step, outer, inner, front, back, part, cleared,
+                                        stats);
             else
-                renderRows<false, false>(first, step, outer, inner, front, back, part, stats);
+                renderRows<false, false>(first, step, outer, inner, front, back, part, cleared,
+                                         stats);
         }
     };
     if (threads == 1) {

@@ -129,8 +129,9 @@ private:
     // Bands firstBand, firstBand + bandStep, ... of kBandRows rows.
     static constexpr int kBandRows = 8;
     template <bool kShade, bool kPerRay>
+    // `cleared`: the images were made (all zero) by this render, so rays need not clear them.
     void renderRows(int firstBand, int bandStep, const Box& outer, const Box* inner, Image& front,
-                    Image& back, const PartRender& part, RenderStats& stats) const;
+                    Image& back, const PartRender& part, bool cleared, RenderStats& stats) const;
     void warpRows(const Image& intermediate, Image& out, int y0, int y1,
                   const PixelWindow* changed) const;
 
