@@ -1524,17 +1524,8 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             span(wv0_ + wvy_ * y, wvx_, changed->y0 - 1, changed->y1, xFirst, xLast);
             xFirst = std::max(xFirst, 0);
         }
-        for (int x = xFirst; x < xLast; ++x) {
-            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
-            // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
-            // of half-transparent pixels fades out past the volume.
-            if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
-                dst[x] = Rgba{};
-                continue;
-            }
-            const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
-            const float wx = static_cast<float>(u - static_cast<double>(x0));
-            const float wy = static_cast<float>(v - static_cast<double>(y0r));
+        // Pixel x from its intermediate cell (x0, y0r) and weights, once inside the image.
+        auto pixel = [&](int x, int64_t x0, int64_t y0r, float wx, float wy) {
             Rgba a, b, c, d;
             if (x0 + 1 < w && y0r + 1 < h) {
                 const Rgba* p = &im.at(static_cast<int>(x0), static_cast<int>(y0r));
@@ -1558,6 +1549,50 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             const F4 top = fa + wx * (fb - fa), bottom = fc + wx * (fd - fc);
             const F4 mixed = top + wy * (bottom - top);
             dst[x] = {mixed[0], mixed[1], mixed[2], mixed[3]};
+        };
+        int x = xFirst;
+#if defined(__SSE2__)
+        // Two pixels' coordinates at once: the same double operations per lane as below (and
+        // inside the image u, v >= 0, so truncation is floorToInt), then each pixel as below.
+        const __m128d wu0 = _mm_set1_pd(wu0_), wux = _mm_set1_pd(wux_), wuy = _mm_set1_pd(wuy_ * y);
+        const __m128d wv0 = _mm_set1_pd(wv0_), wvx = _mm_set1_pd(wvx_), wvy = _mm_set1_pd(wvy_ * y);
+        const __m128d zero = _mm_setzero_pd(), uMax = _mm_set1_pd(w - 1), vMax = _mm_set1_pd(h - 1);
+        for (; x + 1 < xLast; x += 2) {
+            const __m128d xs = _mm_set_pd(x + 1, x);
+            const __m128d u = _mm_add_pd(_mm_add_pd(wu0, _mm_mul_pd(wux, xs)), wuy);
+            const __m128d v = _mm_add_pd(_mm_add_pd(wv0, _mm_mul_pd(wvx, xs)), wvy);
+            const int inside = _mm_movemask_pd(
+                _mm_and_pd(_mm_and_pd(_mm_cmpge_pd(u, zero), _mm_cmpge_pd(v, zero)),
+                           _mm_and_pd(_mm_cmple_pd(u, uMax), _mm_cmple_pd(v, vMax))));
+            if (!inside) {
+                dst[x] = dst[x + 1] = Rgba{};
+                continue;
+            }
+            const __m128i ui = _mm_cvttpd_epi32(u), vi = _mm_cvttpd_epi32(v);
+            alignas(16) int32_t cell[8];
+            alignas(16) float weight[8];
+            _mm_store_si128(reinterpret_cast<__m128i*>(cell), _mm_unpacklo_epi64(ui, vi));
+            _mm_store_ps(weight, _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, _mm_cvtepi32_pd(ui))),
+                                               _mm_cvtpd_ps(_mm_sub_pd(v, _mm_cvtepi32_pd(vi)))));
+            for (int l = 0; l < 2; ++l) {
+                if (inside >> l & 1)
+                    pixel(x + l, cell[l], cell[2 + l], weight[l], weight[2 + l]);
+                else
+                    dst[x + l] = Rgba{};
+            }
+        }
+#endif
+        for (; x < xLast; ++x) {
+            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
+            // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
+            // of half-transparent pixels fades out past the volume.
+            if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
+                dst[x] = Rgba{};
+                continue;
+            }
+            const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
+            pixel(x, x0, y0r, static_cast<float>(u - static_cast<double>(x0)),
+                  static_cast<float>(v - static_cast<double>(y0r)));
         }
     }
 }
