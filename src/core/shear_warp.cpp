@@ -953,6 +953,21 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 continue;
             }
             const int64_t k = kOf(t);
+            // What holds for every row of the band in this slice.
+            const int64_t fi = fI[k], fj = fJ[k];
+            const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
+            if (ua >= ub) continue;
+            const float fracI = fracI_[static_cast<size_t>(k)];
+            const float fracJ = fracJ_[static_cast<size_t>(k)];
+            const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
+            const int64_t sliceCell = (k >> cs) * csK;
+            const int64_t sliceBricks = (k >> LayeredVolume::kBrickShift) * brickRowsJ_;
+            const int64_t sliceFull = k * fsk;
+            fast.fracI = fracI;
+            fast.fracJ = fracJ;
+            fast.nearI = nearI;
+            fast.nearJ = nearJ;
+            fast.t = static_cast<int32_t>(t);
             for (int r = 0; r < rows; ++r) {
                 const int v = vb + r;
                 uint64_t* go = goAll.data() + r * words;
@@ -972,11 +987,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                         cutMask->bits[static_cast<size_t>(v * cutMask->words + (ray >> 6))] |=
                             uint64_t{1} << (ray & 63);
                 };
-                const int64_t j0 = v + fJ[k];
+                const int64_t j0 = v + fj;
                 if (j0 < O[1].lo || j0 >= O[1].hi) continue;
-                const int64_t fi = fI[k];
-                const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
-                if (ua >= ub) continue;
                 hitLo[r] = std::min(hitLo[r], ua);
                 hitHi[r] = std::max(hitHi[r], ub);
                 // Samples inside the inner box are not this part's; a ray meeting it turns to its
@@ -1003,22 +1015,18 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                     }
                 }
                 const size_t brickRow =
-                    static_cast<size_t>((k >> LayeredVolume::kBrickShift) * brickRowsJ_ +
-                                        (j0 >> LayeredVolume::kBrickShift));
+                    static_cast<size_t>(sliceBricks + (j0 >> LayeredVolume::kBrickShift));
                 const uint64_t* row = visible_.data() + brickRow * static_cast<size_t>(maskWords_);
                 // Only the rays over the brick row's visible stretch can take a sample.
                 const int64_t wa = std::max(ua, visibleLo_[brickRow] - kMaskPad - fi);
                 const int64_t wb = std::min(ub, visibleHi_[brickRow] - kMaskPad - fi);
                 if (wa >= wb) continue;
                 const int64_t j1 = std::min(j0 + 1, nj - 1);
-                const float fracI = fracI_[static_cast<size_t>(k)];
-                const float fracJ = fracJ_[static_cast<size_t>(k)];
-                const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
                 // The cells of rows j0 and j1. Samples in full-resolution cells (both rows) go
                 // through fastRow; anything else (coarse, not held, clamped at the volume's end
                 // along i, MIP) takes the general path below.
-                const int64_t rowCell = (j0 >> cs) * csJ + (k >> cs) * csK;
-                const int64_t rowCellB = (j1 >> cs) * csJ + (k >> cs) * csK;
+                const int64_t rowCell = (j0 >> cs) * csJ + sliceCell;
+                const int64_t rowCellB = (j1 >> cs) * csJ + sliceCell;
                 // The samples in full cells first; the rest below.
                 uint64_t* rest = restAll.data();
                 bool anyRest = false;
@@ -1034,19 +1042,14 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 } else {
                     fast.cellsA = cells_.data() + rowCell;
                     fast.cellsB = cells_.data() + rowCellB;
-                    fast.fullA = j0 * fsj + k * fsk;
-                    fast.fullB = j1 * fsj + k * fsk;
-                    fast.fracI = fracI;
-                    fast.fracJ = fracJ;
-                    fast.nearI = nearI;
-                    fast.nearJ = nearJ;
+                    fast.fullA = j0 * fsj + sliceFull;
+                    fast.fullB = j1 * fsj + sliceFull;
                     fast.f = f;
                     fast.b = b;
                     fast.go = go;
                     fast.met = met;
                     fast.stopRow = stopRow;
                     fast.stopsRow = stopsAll ? stopsAll + v * int64_t{width_} : nullptr;
-                    fast.t = static_cast<int32_t>(t);
                     fast.transmitRow = transmit ? transmit + v * int64_t{width_} : nullptr;
                     fast.cutRow =
                         cutMask ? cutMask->bits.data() + static_cast<size_t>(v) * cutMask->words
