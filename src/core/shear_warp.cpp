@@ -462,6 +462,9 @@ namespace {
 // renderRows' fast path, a function of its own so that its few values stay in registers (in
 // renderRows, with the general path around it, most of them lived on the stack). The same
 // operations in the same order as the general path, so the same pixels.
+// The normals of a row of a tile without them (fastRow; cell sides are at most 64).
+constexpr std::array<uint16_t, 64> kNoNormals{};
+
 template <class Cell> struct FastRow {
     // The cells of rows j0 and j1 (index ci) and where rows j0, j1 of slice k are in a full tile
     // (value (i, j, k) at vals[off + i·fsi + j·fsj + k·fsk]).
@@ -660,6 +663,9 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                 // each ray of the run composites its lane.
                 const int64_t cellStart = ci << cs;
                 const int64_t shift = cellStart - fi - base; // the word's bit of column 0
+                // The nearest normals from column 0 on (none: all 0, no test per sample).
+                const uint16_t* const normalRow =
+                    rowN ? rowN + cellStart + nearOff : kNoNormals.data();
                 uint64_t columns = shift >= 0 ? run >> shift : run << -shift;
                 const __m128 fi4 = _mm_set1_ps(fracI), fj4 = _mm_set1_ps(fracJ);
                 const __m128 lo4 = _mm_set1_ps(binning.lo), scale4 = _mm_set1_ps(binning.scale);
@@ -693,9 +699,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                         ++samples;
                         const int lane = lowestBit(l);
                         const int bitNo = static_cast<int>(c0 + lane + shift);
-                        composite(bitNo, bins[lane],
-                                  kShade && rowN ? rowN + cellStart + c0 + lane + nearOff
-                                                 : nullptr);
+                        composite(bitNo, bins[lane], kShade ? normalRow + c0 + lane : nullptr);
                     }
                 }
             } else
