@@ -21,6 +21,9 @@ namespace fovea {
 
 namespace {
 inline int64_t floorToInt(double x);
+// Floats per normal code in the shading table: colour factor d, specular s, then 1 and 0, so
+// that one load and two shuffles give (d, d, d, 1) and (s, s, s, 0).
+constexpr unsigned kShadeStride = 4;
 
 // Per-render tables come from here and go back when the render is done: freed, blocks this
 // large go back to the system, and every frame would fault them in afresh.
@@ -47,13 +50,15 @@ template <typename T> void giveBuffer(std::vector<T>& v) {
     if (p.free.size() < 8) p.free.push_back(std::move(v));
 }
 
-// Per normal code: the factor on the colour, then the specular term, for the light and inverse
-// squared spacing in `key` (lx, ly, lz over the spacing; 1 / spacing²). Code 0 (no gradient) and
-// codes decodeNormal refuses leave the colour as it is. The last table is kept: successive frames
-// of one view (progressive updates) light alike, and a table made afresh per frame costs more
-// than many a progressive update. Two floats a code: 128 KiB for 7 + 7-bit codes (8 + 8 bits' 512
-// KiB made shaded frames 2% slower); packing both into 16-bit fixed point was no faster by the
-// clock and costs two conversions per sample (docs/rendering.md, Speed).
+// Per normal code: the factor on the colour, then the specular term (then 1 and 0:
+// kShadeStride), for the light and inverse squared spacing in `key` (lx, ly, lz over the spacing;
+// 1 / spacing²). Code 0 (no gradient) and codes decodeNormal refuses leave the colour as it is.
+// The last table is kept: successive frames of one view (progressive updates) light alike, and a
+// table made afresh per frame costs more than many a progressive update. 256 KiB for 7 + 7-bit
+// codes: four floats a code made shaded frames 3% faster than two (128 KiB), the vector lighting
+// needing no mask for alpha; 8 + 8 bits' 512 KiB (two floats) made them 2% slower; packing into
+// 16-bit fixed point was no faster and costs two conversions per sample (docs/rendering.md,
+// Speed).
 struct ShadeCache {
     std::mutex mutex;
     std::array<float, 6> key{};
@@ -71,14 +76,17 @@ std::shared_ptr<const std::vector<float>> keptShadeTable(const std::array<float,
 }
 std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 6>& key) {
     if (auto kept = keptShadeTable(key)) return kept;
-    auto table = std::make_shared<std::vector<float>>(2 * kNormalCodes, 0.0f);
+    auto table = std::make_shared<std::vector<float>>(kShadeStride * kNormalCodes, 0.0f);
     std::vector<float>& t = *table;
-    for (size_t c = 0; c < kNormalCodes; ++c) t[2 * c] = 1.0f;
+    for (size_t c = 0; c < kNormalCodes; ++c) {
+        t[kShadeStride * c] = 1.0f;
+        t[kShadeStride * c + 2] = 1.0f;
+    }
     const auto [lx, ly, lz, wx, wy, wz] = key;
     constexpr float half = (kNormalAxisSteps - 1) / 2.0f;
     for (int qx = 1; qx <= kNormalAxisSteps; ++qx) {
         const float ox = static_cast<float>(qx - 1) / half - 1;
-        float* row = t.data() + 2 * (qx << kNormalAxisBits);
+        float* row = t.data() + kShadeStride * (qx << kNormalAxisBits);
         for (int qy = 1; qy <= kNormalAxisSteps; ++qy) {
             const float oy = static_cast<float>(qy - 1) / half - 1;
             const float z = 1 - std::fabs(ox) - std::fabs(oy);
@@ -89,8 +97,8 @@ std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 
                                                std::sqrt(x * x * wx + y * y * wy + z * z * wz));
             const float c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
             static_assert(kShadeShininess == 20, "the power below is c^20");
-            row[2 * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
-            row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
+            row[kShadeStride * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
+            row[kShadeStride * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
         }
     }
     ShadeCache& c = shadeCache();
@@ -562,13 +570,11 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                 // branch on the data, which no predictor would guess.
                 const __m128 ev = _mm_loadu_ps(&entries[bin].r);
                 const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
-                const __m128 ds = _mm_castsi128_ps(
-                    _mm_loadl_epi64(reinterpret_cast<const __m128i*>(shadeTable + 2u * normal)));
-                const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(0, 0, 0, 0));
-                const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(1, 1, 1, 1)), ea);
-                const __m128 lit = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
-                const __m128 rgb = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
-                const __m128 el = _mm_or_ps(_mm_and_ps(rgb, lit), _mm_andnot_ps(rgb, ev));
+                // The entry (d, s, 1, 0): (d, d, d, 1) and (s, s, s, 0) leave alpha exact.
+                const __m128 ds = _mm_loadu_ps(shadeTable + kShadeStride * normal);
+                const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(2, 0, 0, 0));
+                const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(3, 1, 1, 1)), ea);
+                const __m128 el = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
                 __m128 av = _mm_loadu_ps(&acc.r);
                 const __m128 tr =
                     _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
@@ -579,7 +585,8 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
 #else
                 if (!opaque[bin]) return;
                 Rgba e = entries[bin];
-                const float d = shadeTable[2u * normal], sp = shadeTable[2u * normal + 1] * e.a;
+                const float d = shadeTable[kShadeStride * normal],
+                            sp = shadeTable[kShadeStride * normal + 1] * e.a;
                 e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
                      std::min(e.b * d + sp, e.a), e.a};
                 ++steps;
@@ -1286,8 +1293,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                             }
                             if constexpr (kShade) {
                                 const unsigned normal = normalAt ? *normalAt : 0u;
-                                const float d = shadeTable_[2u * normal],
-                                            sp = shadeTable_[2u * normal + 1] * e.a;
+                                const float d = shadeTable_[kShadeStride * normal],
+                                            sp = shadeTable_[kShadeStride * normal + 1] * e.a;
                                 e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
                                      std::min(e.b * d + sp, e.a), e.a};
                             }
