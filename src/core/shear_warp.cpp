@@ -880,6 +880,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     fast.terminate = terminate;
     fast.u0 = u0;
     std::vector<uint64_t> restAll(static_cast<size_t>(words));
+    // Per row of cells (cj, ck), whether any of its cells is full: rows of rays that read none
+    // (a coarse region, in progressive renders) go straight to the general path.
+    std::vector<uint8_t> anyFull(cells_.size() /
+                                 static_cast<size_t>(std::max<int64_t>(cellsI_, 1)));
+    for (size_t c = 0; c < cells_.size(); ++c)
+        if (cells_[c].full) anyFull[c / static_cast<size_t>(cellsI_)] = 1;
     for (int band = firstBand; band * kRows < v1; band += bandStep) {
         const int vb = std::max(v0, band * kRows);
         const int rows = std::min(band * kRows + kRows, v1) - vb;
@@ -1041,7 +1047,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 // The samples in full cells first; the rest below.
                 uint64_t* rest = restAll.data();
                 bool anyRest = false;
-                if (mip) {
+                if (mip || !anyFull[static_cast<size_t>(rowCell / csJ)] ||
+                    !anyFull[static_cast<size_t>(rowCellB / csJ)]) {
                     for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                         const int64_t base = u0 + 64 * q;
                         uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
