@@ -884,8 +884,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
     // (a coarse region, in progressive renders) go straight to the general path.
     std::vector<uint8_t> anyFull(cells_.size() /
                                  static_cast<size_t>(std::max<int64_t>(cellsI_, 1)));
-    for (size_t c = 0; c < cells_.size(); ++c)
-        if (cells_[c].full) anyFull[c / static_cast<size_t>(cellsI_)] = 1;
+    for (size_t row = 0, c = 0; row < anyFull.size(); ++row)
+        for (int64_t ci = 0; ci < cellsI_; ++ci, ++c) anyFull[row] |= cells_[c].full ? 1 : 0;
     for (int band = firstBand; band * kRows < v1; band += bandStep) {
         const int vb = std::max(v0, band * kRows);
         const int rows = std::min(band * kRows + kRows, v1) - vb;
@@ -977,7 +977,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
             const float fracI = fracI_[static_cast<size_t>(k)];
             const float fracJ = fracJ_[static_cast<size_t>(k)];
             const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
-            const int64_t sliceCell = (k >> cs) * csK;
+            const int64_t sliceCell = (k >> cs) * csK, sliceCellRows = (k >> cs) * cellsJ_;
             const int64_t sliceBricks = (k >> LayeredVolume::kBrickShift) * brickRowsJ_;
             const int64_t sliceFull = k * fsk;
             fast.fracI = fracI;
@@ -1047,8 +1047,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, const Box& outer, const 
                 // The samples in full cells first; the rest below.
                 uint64_t* rest = restAll.data();
                 bool anyRest = false;
-                if (mip || !anyFull[static_cast<size_t>(rowCell / csJ)] ||
-                    !anyFull[static_cast<size_t>(rowCellB / csJ)]) {
+                if (mip || !anyFull[static_cast<size_t>((j0 >> cs) + sliceCellRows)] ||
+                    !anyFull[static_cast<size_t>((j1 >> cs) + sliceCellRows)]) {
                     for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                         const int64_t base = u0 + 64 * q;
                         uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
