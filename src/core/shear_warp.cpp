@@ -13,10 +13,17 @@
 #include <system_error>
 #include <thread>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace fovea {
 
 namespace {
 inline int64_t floorToInt(double x);
+// Floats per normal code in the shading table: colour factor d, specular s, then 1 and 0, so
+// that one load and two shuffles give (d, d, d, 1) and (s, s, s, 0).
+constexpr unsigned kShadeStride = 4;
 
 // Per-render tables come from here and go back when the render is done: freed, blocks this
 // large go back to the system, and every frame would fault them in afresh.
@@ -43,13 +50,15 @@ template <typename T> void giveBuffer(std::vector<T>& v) {
     if (p.free.size() < 8) p.free.push_back(std::move(v));
 }
 
-// Per normal code: the factor on the colour, then the specular term, for the light and inverse
-// squared spacing in `key` (lx, ly, lz over the spacing; 1 / spacing²). Code 0 (no gradient) and
-// codes decodeNormal refuses leave the colour as it is. The last table is kept: successive frames
-// of one view (progressive updates) light alike, and a table made afresh per frame costs more
-// than many a progressive update. Two floats a code: 128 KiB for 7 + 7-bit codes (8 + 8 bits' 512
-// KiB made shaded frames 2% slower); packing both into 16-bit fixed point was no faster by the
-// clock and costs two conversions per sample (docs/rendering.md, Speed).
+// Per normal code: the factor on the colour, then the specular term (then 1 and 0:
+// kShadeStride), for the light and inverse squared spacing in `key` (lx, ly, lz over the spacing;
+// 1 / spacing²). Code 0 (no gradient) and codes decodeNormal refuses leave the colour as it is.
+// The last table is kept: successive frames of one view (progressive updates) light alike, and a
+// table made afresh per frame costs more than many a progressive update. 256 KiB for 7 + 7-bit
+// codes: four floats a code made shaded frames 3% faster than two (128 KiB), the vector lighting
+// needing no mask for alpha; 8 + 8 bits' 512 KiB (two floats) made them 2% slower; packing into
+// 16-bit fixed point was no faster and costs two conversions per sample (docs/rendering.md,
+// Speed).
 struct ShadeCache {
     std::mutex mutex;
     std::array<float, 6> key{};
@@ -67,14 +76,17 @@ std::shared_ptr<const std::vector<float>> keptShadeTable(const std::array<float,
 }
 std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 6>& key) {
     if (auto kept = keptShadeTable(key)) return kept;
-    auto table = std::make_shared<std::vector<float>>(2 * kNormalCodes, 0.0f);
+    auto table = std::make_shared<std::vector<float>>(kShadeStride * kNormalCodes, 0.0f);
     std::vector<float>& t = *table;
-    for (size_t c = 0; c < kNormalCodes; ++c) t[2 * c] = 1.0f;
+    for (size_t c = 0; c < kNormalCodes; ++c) {
+        t[kShadeStride * c] = 1.0f;
+        t[kShadeStride * c + 2] = 1.0f;
+    }
     const auto [lx, ly, lz, wx, wy, wz] = key;
     constexpr float half = (kNormalAxisSteps - 1) / 2.0f;
     for (int qx = 1; qx <= kNormalAxisSteps; ++qx) {
         const float ox = static_cast<float>(qx - 1) / half - 1;
-        float* row = t.data() + 2 * (qx << kNormalAxisBits);
+        float* row = t.data() + kShadeStride * (qx << kNormalAxisBits);
         for (int qy = 1; qy <= kNormalAxisSteps; ++qy) {
             const float oy = static_cast<float>(qy - 1) / half - 1;
             const float z = 1 - std::fabs(ox) - std::fabs(oy);
@@ -85,8 +97,8 @@ std::shared_ptr<const std::vector<float>> shadeTableFor(const std::array<float, 
                                                std::sqrt(x * x * wx + y * y * wy + z * z * wz));
             const float c2 = c * c, c4 = c2 * c2, c16 = c4 * c4 * c4 * c4;
             static_assert(kShadeShininess == 20, "the power below is c^20");
-            row[2 * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
-            row[2 * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
+            row[kShadeStride * qy] = static_cast<float>(kShadeAmbient + kShadeDiffuse * c);
+            row[kShadeStride * qy + 1] = static_cast<float>(kShadeSpecular) * c16 * c4;
         }
     }
     ShadeCache& c = shadeCache();
@@ -316,6 +328,7 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                         (t->origin[axis_[2]] >> r.s) * r.sk;
                 r.vals = t->values.data();
                 if (!t->normals.empty()) r.normals = t->normals.data();
+                r.full = r.s == 0 && n == volume.cellSide();
             }
 
     // Which bricks can show. A brick holding nothing is never visible: its samples would read
@@ -451,6 +464,303 @@ inline int lowestBit(uint64_t m) {
 
 } // namespace
 
+namespace {
+
+// One row of rays in one slice, the samples in full-resolution cells (ShearWarp::CellRef::full):
+// renderRows' fast path, a function of its own so that its few values stay in registers (in
+// renderRows, with the general path around it, most of them lived on the stack). The same
+// operations in the same order as the general path, so the same pixels.
+// The normals of a row of a tile without them (fastRow; cell sides are at most 64).
+constexpr std::array<uint16_t, 64> kNoNormals{};
+
+template <class Cell> struct FastRow {
+    // The cells of rows j0 and j1 (index ci) and where rows j0, j1 of slice k are in a full tile
+    // (value (i, j, k) at vals[off + i·fsi + j·fsj + k·fsk]).
+    const Cell* cellsA = nullptr;
+    const Cell* cellsB = nullptr;
+    int64_t fullA = 0, fullB = 0, fsi = 1;
+    int64_t ahead = 0; // the next slice in traversal order, in values (k stride)
+    int cs = 0;
+    int64_t ni = 0;
+    float fracI = 0, fracJ = 0;
+    bool nearI = false, nearJ = false;
+    ClassifyTable::Binning binning;
+    const Rgba* entries = nullptr;
+    const uint8_t* opaque = nullptr;
+    const float* shadeTable = nullptr;
+    // The row's rays: front and (null without an inner box) back pixels, going and met bits,
+    // per-ray thresholds (from u0) or one.
+    Rgba* f = nullptr;
+    Rgba* b = nullptr;
+    uint64_t* go = nullptr;
+    uint64_t* met = nullptr;
+    const float* stopRow = nullptr;
+    float stopAlpha = 1;
+    bool terminate = false;
+    int64_t u0 = 0;
+    // What a stop writes: the slice (stops), and the cut mask where the parts in front let
+    // less than everything through.
+    int32_t* stopsRow = nullptr;
+    int32_t t = 0;
+    const float* transmitRow = nullptr;
+    uint64_t* cutRow = nullptr;
+};
+
+// The samples of rays [wa, wb) but [ia, ib) of the row still going, in visible bricks
+// (`visible`, bit i + visibleOff), that lie in full cells; the bits of those left for the general
+// path go to rest (per word, from u0), and it returns whether there are any.
+template <bool kShade, bool kPerRay, class Cell>
+bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t ib,
+             const uint64_t* visible, int64_t visibleOff, int64_t fi, uint64_t* rest,
+             int64_t& samplesOut, int64_t& stepsOut) {
+    // Locals, not a's fields: the pixel stores could alias those, and would reload them.
+    const Cell* const cellsA = a.cellsA;
+    const Cell* const cellsB = a.cellsB;
+    const int64_t fullA = a.fullA, fullB = a.fullB, fsi = a.fsi, ni = a.ni, u0 = a.u0;
+    const int cs = a.cs;
+    const int64_t cside = int64_t{1} << cs;
+    const float fracI = a.fracI, fracJ = a.fracJ, stopAlpha = a.stopAlpha;
+    const bool nearI = a.nearI, nearJ = a.nearJ, terminate = a.terminate;
+    const ClassifyTable::Binning binning = a.binning;
+    const Rgba* const entries = a.entries;
+    const uint8_t* const opaque = a.opaque;
+    const float* const shadeTable = a.shadeTable;
+    Rgba* const f = a.f;
+    Rgba* const b = kPerRay ? a.b : nullptr;
+    uint64_t* const go = a.go;
+    uint64_t* const met = a.met;
+    const float* const stopRow = a.stopRow;
+    int32_t* const stopsRow = a.stopsRow;
+    const int32_t t = a.t;
+    const float* const transmitRow = a.transmitRow;
+    uint64_t* const cutRow = a.cutRow;
+    const int64_t nearOff = nearI ? 1 : 0;
+    // Four lanes of columns (below) where a row is contiguous and a word holds a cell's columns.
+    const bool fourLanes = fsi == 1 && cs >= 2 && cs <= 6;
+    // Where a row is contiguous, its next slice's rows are prefetched (`ahead`: values from here
+    // to there).
+    const int64_t ahead = fsi == 1 ? a.ahead : 0;
+    (void)fourLanes;
+    int64_t samples = 0, steps = 0;
+    bool anyRest = false;
+    for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+        // Most words of a row are done (their rays opaque) a few slices into the head.
+        uint64_t m = go[q];
+        if (!m) {
+            rest[q] = 0;
+            continue;
+        }
+        const int64_t base = u0 + 64 * q;
+        m &= spanBits(base, wa, wb);
+        if (ia < ib) m &= ~spanBits(base, ia, ib);
+        if (m) m &= bitsAt(visible, base + visibleOff);
+        uint64_t left = 0;
+        // One sample of ray base + bitNo from its four values and its nearest normal.
+        // Composites bin `bin` into ray base + bitNo.
+        auto composite = [&](int bitNo, int bin, const uint16_t* normalAt) {
+            const int64_t u = base + bitNo;
+            Rgba& acc = b && (met[q] >> bitNo & 1) ? b[u] : f[u];
+            float alpha;
+            if constexpr (kShade) {
+                const unsigned normal = normalAt ? *normalAt : 0u;
+#if defined(__SSE2__)
+                // The lines below, the colour's three channels at once (min(e.a, x) is
+                // std::min(x, e.a), and alpha is kept as it is). A transparent sample is lit and
+                // composited too (its entry is 0 and stays 0, so the pixel does not move): no
+                // branch on the data, which no predictor would guess.
+                const __m128 ev = _mm_loadu_ps(&entries[bin].r);
+                const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
+                // The entry (d, s, 1, 0): (d, d, d, 1) and (s, s, s, 0) leave alpha exact.
+                const __m128 ds = _mm_loadu_ps(shadeTable + kShadeStride * normal);
+                const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(2, 0, 0, 0));
+                const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(3, 1, 1, 1)), ea);
+                const __m128 el = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
+                __m128 av = _mm_loadu_ps(&acc.r);
+                const __m128 tr =
+                    _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+                av = _mm_add_ps(av, _mm_mul_ps(tr, el));
+                _mm_storeu_ps(&acc.r, av);
+                steps += opaque[bin];
+                alpha = _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+#else
+                if (!opaque[bin]) return;
+                Rgba e = entries[bin];
+                const float d = shadeTable[kShadeStride * normal],
+                            sp = shadeTable[kShadeStride * normal + 1] * e.a;
+                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                     std::min(e.b * d + sp, e.a), e.a};
+                ++steps;
+                const float tr = 1.0f - acc.a;
+                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+                alpha = acc.a;
+#endif
+            } else {
+                (void)normalAt;
+                const Rgba& e = entries[bin];
+                steps += opaque[bin];
+                const float tr = 1.0f - acc.a;
+                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+                alpha = acc.a;
+            }
+            if (terminate && alpha >= (kPerRay ? stopRow[u - u0] : stopAlpha)) {
+                // Done with this part (renderRows' stopRay).
+                go[q] &= ~(uint64_t{1} << bitNo);
+                met[q] |= uint64_t{1} << bitNo;
+                if (stopsRow) stopsRow[u] = t;
+                if (cutRow && transmitRow && transmitRow[u] < 1.0f)
+                    cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+            }
+        };
+        // One sample from its four values.
+        auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
+                          const uint16_t* normalAt) {
+            const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
+            // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
+            // they compile to two instructions rather than two branches.
+            const int bin =
+                static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
+                                          static_cast<float>(ClassifyTable::kBins - 1)));
+            composite(bitNo, bin, normalAt);
+        };
+        while (m) {
+            const int64_t i0 = base + lowestBit(m) + fi;
+            const int64_t ci = i0 >> cs;
+            // This cell's bits of the word.
+            const int64_t cellEnd = (ci << cs) + cside;
+            const int64_t lastBit = cellEnd - 1 - fi - base;
+            const uint64_t cellBits = lastBit >= 63 ? m : m & ((uint64_t{2} << lastBit) - 1);
+            m &= ~cellBits;
+            const Cell& ca = cellsA[ci];
+            const Cell& cb = cellsB[ci];
+            if (!ca.full || !cb.full) {
+                left |= cellBits;
+                continue;
+            }
+            // Up to fastLast the four values are in this cell's rows; at the cell's last column
+            // in the next cell's too.
+            const int64_t fastLast = std::min(cellEnd - 2, ni - 2);
+            const float* rowA = ca.vals + (ca.off + fullA);
+            const float* rowB = cb.vals + (cb.off + fullB);
+            const uint16_t* rowN = nullptr;
+            if constexpr (kShade) {
+                const Cell& c = nearJ ? cb : ca;
+                if (c.normals) rowN = c.normals + c.off + (nearJ ? fullB : fullA);
+            }
+            if (ahead) {
+                // The rows this ray row reads in the next slice are in the same cells, or next
+                // to them: asked for now, they have arrived when it gets there.
+                const int64_t x = (ci << cs) + ahead;
+                __builtin_prefetch(rowA + x);
+                __builtin_prefetch(rowA + x + cside - 1);
+                if constexpr (kShade)
+                    if (rowN) {
+                        __builtin_prefetch(rowN + x);
+                        __builtin_prefetch(rowN + x + cside - 1);
+                    }
+            }
+            const int64_t fastBit = fastLast - fi - base;
+            const uint64_t run = fastBit < 0     ? 0
+                                 : fastBit >= 63 ? cellBits
+                                                 : cellBits & ((uint64_t{2} << fastBit) - 1);
+#if defined(__SSE2__)
+            if (fourLanes && run) {
+                // Consecutive rays read consecutive voxels: the cell's columns four at a time,
+                // bilinear and bin in four lanes (the same operations per lane as sample(), and
+                // _mm_max_ps / _mm_min_ps clamp to the same bins as std::max / std::min), then
+                // each ray of the run composites its lane.
+                const int64_t cellStart = ci << cs;
+                const int64_t shift = cellStart - fi - base; // the word's bit of column 0
+                // The nearest normals from column 0 on (none: all 0, no test per sample).
+                const uint16_t* const normalRow =
+                    rowN ? rowN + cellStart + nearOff : kNoNormals.data();
+                uint64_t columns = shift >= 0 ? run >> shift : run << -shift;
+                const __m128 fi4 = _mm_set1_ps(fracI), fj4 = _mm_set1_ps(fracJ);
+                const __m128 lo4 = _mm_set1_ps(binning.lo), scale4 = _mm_set1_ps(binning.scale);
+                const __m128 half4 = _mm_set1_ps(0.5f), zero4 = _mm_setzero_ps();
+                const __m128 top4 = _mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1));
+                while (columns) {
+                    const int64_t c0 = lowestBit(columns) & ~3;
+                    const uint64_t lanes = columns >> c0 & 15;
+                    columns &= ~(uint64_t{15} << c0);
+                    const float* pa = rowA + cellStart + c0;
+                    const float* pb = rowB + cellStart + c0;
+                    const __m128 a0 = _mm_loadu_ps(pa), b0 = _mm_loadu_ps(pb);
+                    __m128 a1, b1;
+                    if (c0 + 4 < cside) {
+                        a1 = _mm_loadu_ps(pa + 1);
+                        b1 = _mm_loadu_ps(pb + 1);
+                    } else {
+                        // The row's last four: their + 1 neighbours are in it but for the last
+                        // lane's, which no fast sample takes (it is the cell's border).
+                        a1 = _mm_shuffle_ps(a0, a0, _MM_SHUFFLE(3, 3, 2, 1));
+                        b1 = _mm_shuffle_ps(b0, b0, _MM_SHUFFLE(3, 3, 2, 1));
+                    }
+                    const __m128 top = _mm_add_ps(a0, _mm_mul_ps(fi4, _mm_sub_ps(a1, a0)));
+                    const __m128 bottom = _mm_add_ps(b0, _mm_mul_ps(fi4, _mm_sub_ps(b1, b0)));
+                    const __m128 val = _mm_add_ps(top, _mm_mul_ps(fj4, _mm_sub_ps(bottom, top)));
+                    const __m128 x = _mm_add_ps(_mm_mul_ps(_mm_sub_ps(val, lo4), scale4), half4);
+                    alignas(16) int32_t bins[4];
+                    _mm_store_si128(reinterpret_cast<__m128i*>(bins),
+                                    _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(x, zero4), top4)));
+                    for (uint64_t l = lanes; l; l &= l - 1) {
+                        ++samples;
+                        const int lane = lowestBit(l);
+                        const int bitNo = static_cast<int>(c0 + lane + shift);
+                        composite(bitNo, bins[lane], kShade ? normalRow + c0 + lane : nullptr);
+                    }
+                }
+            } else
+#endif
+            {
+                const int64_t xBase = (base + fi) * fsi;
+                for (uint64_t w = run; w; w &= w - 1) {
+                    // Counted here: the baseline x86-64 has no popcount instruction.
+                    ++samples;
+                    const int bw = lowestBit(w);
+                    const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
+                    sample(bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
+                           kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
+                }
+            }
+            uint64_t cellLeft = cellBits & ~run;
+            if (!cellLeft) continue;
+            // What is left is the cell's last column, or the volume's.
+            const int64_t border = cellEnd - 1;
+            const int64_t borderBit = border - fi - base;
+            if (border + 1 < ni && borderBit <= 63 && (cellLeft >> borderBit & 1)) {
+                const Cell& na = cellsA[ci + 1];
+                const Cell& nb = cellsB[ci + 1];
+                if (na.full && nb.full) {
+                    cellLeft &= ~(uint64_t{1} << borderBit);
+                    ++samples;
+                    const float* nextA = na.vals + (na.off + fullA);
+                    const float* nextB = nb.vals + (nb.off + fullB);
+                    const int64_t x0 = border * fsi, x1 = x0 + fsi;
+                    const uint16_t* n = nullptr;
+                    if constexpr (kShade) {
+                        if (nearI) {
+                            const Cell& c = nearJ ? nb : na;
+                            if (c.normals) n = c.normals + c.off + (nearJ ? fullB : fullA) + x1;
+                        } else if (rowN) {
+                            n = rowN + x0;
+                        }
+                    }
+                    sample(static_cast<int>(borderBit), rowA[x0], nextA[x1], rowB[x0], nextB[x1],
+                           n);
+                }
+            }
+            left |= cellLeft;
+        }
+        rest[q] = left;
+        anyRest |= left != 0;
+    }
+    samplesOut += samples;
+    stepsOut += steps;
+    return anyRest;
+}
+
+} // namespace
+
 // Rays are taken a row of the intermediate image at a time and, within the row, slice by slice
 // in traversal order: in slice k every ray of row v reads the same two voxel rows (j, j + 1),
 // so which rays have a visible sample there is the brick row's bits, shifted by the slice's
@@ -460,8 +770,10 @@ inline int lowestBit(uint64_t m) {
 // become, per slice, a span of u.
 template <bool kShade, bool kPerRay>
 void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
-                           const Box& outer, const Box* inner, Image& front, Image& back,
-                           const PartRender& part, RenderStats& stats) const {
+                           const Box& outer, const Box* innerBox, Image& front, Image& back,
+                           const PartRender& part, bool cleared, RenderStats& stats) const {
+    // A render without per-ray thresholds has no inner box: known here, its code goes.
+    const Box* const inner = kPerRay ? innerBox : nullptr;
     const RayMask* rays = part.rays;
     // Only rays within the outer box's projection can meet it.
     double uLo = std::numeric_limits<double>::max(), uHi = std::numeric_limits<double>::lowest();
@@ -514,6 +826,13 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
     const int64_t cside = vol.cellSide();
     const int64_t ni = n_[0], nj = n_[1], nk = n_[2];
     const int64_t csI = 1, csJ = cellsI_, csK = cellsI_ * cellsJ_;
+    // Strides of every full-resolution tile of the cell's side (CellRef::full), in i, j, k.
+    int64_t fullStride[3];
+    {
+        const int64_t n = cside, stride[3] = {1, n, n * n};
+        for (int a = 0; a < 3; ++a) fullStride[a] = stride[axis_[a]];
+    }
+    const int64_t fsi = fullStride[0], fsj = fullStride[1], fsk = fullStride[2];
     const int64_t* fI = floorI_.data();
     const int64_t* fJ = floorJ_.data();
     const bool fwd = forward_;
@@ -533,7 +852,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
     const float stopTransmit = static_cast<float>(options_.terminationTransmittance);
     RayMask* cutMask = part.cut;
     int32_t* stopsAll = part.stops ? part.stops->data() : nullptr;
-    assert(kPerRay == (inner || transmit));
+    assert(kPerRay == (innerBox || transmit));
     struct Wake {
         int32_t row, u;
     };
@@ -543,6 +862,30 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
 
     // Rays asleep in a closed-form run, to be woken at a later slice.
     int64_t asleep = 0;
+    // The fast path's (fastRow) values that hold for the whole render, and the bits per word it
+    // leaves to the general path.
+    FastRow<CellRef> fast;
+    fast.fsi = fsi;
+    fast.ahead = forward_ ? fsk : -fsk;
+    fast.cs = cs;
+    fast.ni = ni;
+    fast.binning = ClassifyTable::binning(vol.valueMin(), vol.valueMax());
+    assert(table.bin(0.5f * (vol.valueMin() + vol.valueMax())) ==
+               ClassifyTable::binOf(0.5f * (vol.valueMin() + vol.valueMax()), fast.binning) &&
+           table.bin(vol.valueMax()) == ClassifyTable::binOf(vol.valueMax(), fast.binning));
+    fast.entries = entries;
+    fast.opaque = opaque;
+    fast.shadeTable = shadeTable_;
+    fast.stopAlpha = stopAlpha;
+    fast.terminate = terminate;
+    fast.u0 = u0;
+    std::vector<uint64_t> restAll(static_cast<size_t>(words));
+    // Per row of cells (cj, ck), whether any of its cells is full: rows of rays that read none
+    // (a coarse region, in progressive renders) go straight to the general path.
+    std::vector<uint8_t> anyFull(cells_.size() /
+                                 static_cast<size_t>(std::max<int64_t>(cellsI_, 1)));
+    for (size_t row = 0, c = 0; row < anyFull.size(); ++row)
+        for (int64_t ci = 0; ci < cellsI_; ++ci, ++c) anyFull[row] |= cells_[c].full ? 1 : 0;
     // Row m of the rows visited is rowFirst + m · rowStep (a coarse part's lattice rows: those
     // between hold no ray); band b holds rows m = b · kRows ..., its row r is vb + r · rowStep.
     const int mLo = (v0 - rowFirst + rowStep - 1) / rowStep;
@@ -601,9 +944,11 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                     }
                 }
             if (!rays) {
-                std::fill(f + u0, f + u1, Rgba{});
-                if (b) std::fill(b + u0, b + u1, Rgba{});
-            } else {
+                if (!cleared) {
+                    std::fill(f + u0, f + u1, Rgba{});
+                    if (b) std::fill(b + u0, b + u1, Rgba{});
+                }
+            } else if (!cleared) {
                 for (int64_t q = 0; q < words; ++q)
                     for (uint64_t m = go[q]; m; m &= m - 1) {
                         const int64_t u = u0 + 64 * q + lowestBit(m);
@@ -633,6 +978,21 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                 continue;
             }
             const int64_t k = kOf(t);
+            // What holds for every row of the band in this slice.
+            const int64_t fi = fI[k], fj = fJ[k];
+            const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
+            if (ua >= ub) continue;
+            const float fracI = fracI_[static_cast<size_t>(k)];
+            const float fracJ = fracJ_[static_cast<size_t>(k)];
+            const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
+            const int64_t sliceCell = (k >> cs) * csK, sliceCellRows = (k >> cs) * cellsJ_;
+            const int64_t sliceBricks = (k >> LayeredVolume::kBrickShift) * brickRowsJ_;
+            const int64_t sliceFull = k * fsk;
+            fast.fracI = fracI;
+            fast.fracJ = fracJ;
+            fast.nearI = nearI;
+            fast.nearJ = nearJ;
+            fast.t = static_cast<int32_t>(t);
             for (int r = 0; r < rows; ++r) {
                 const int v = vb + r * rowStep;
                 uint64_t* go = goAll.data() + r * words;
@@ -652,11 +1012,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                         cutMask->bits[static_cast<size_t>(v * cutMask->words + (ray >> 6))] |=
                             uint64_t{1} << (ray & 63);
                 };
-                const int64_t j0 = v + fJ[k];
+                const int64_t j0 = v + fj;
                 if (j0 < O[1].lo || j0 >= O[1].hi) continue;
-                const int64_t fi = fI[k];
-                const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
-                if (ua >= ub) continue;
                 hitLo[r] = std::min(hitLo[r], ua);
                 hitHi[r] = std::max(hitHi[r], ub);
                 // A row with no ray going (all done, asleep or, on a coarse part's lattice, none
@@ -688,23 +1045,50 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                     }
                 }
                 const size_t brickRow =
-                    static_cast<size_t>((k >> LayeredVolume::kBrickShift) * brickRowsJ_ +
-                                        (j0 >> LayeredVolume::kBrickShift));
+                    static_cast<size_t>(sliceBricks + (j0 >> LayeredVolume::kBrickShift));
                 const uint64_t* row = visible_.data() + brickRow * static_cast<size_t>(maskWords_);
                 // Only the rays over the brick row's visible stretch can take a sample.
                 const int64_t wa = std::max(ua, visibleLo_[brickRow] - kMaskPad - fi);
                 const int64_t wb = std::min(ub, visibleHi_[brickRow] - kMaskPad - fi);
                 if (wa >= wb) continue;
                 const int64_t j1 = std::min(j0 + 1, nj - 1);
-                const float fracI = fracI_[static_cast<size_t>(k)];
-                const float fracJ = fracJ_[static_cast<size_t>(k)];
-                const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
-                // Full-resolution cells read directly: rows j0 and j1 of the sample's cell (A,
-                // B) and, for a sample on its last column, of the next cell along i (A2, B2).
-                // Anything else (coarse, not held, clamped at the volume's end along i) takes
-                // the general path.
-                const int64_t rowCell = (j0 >> cs) * csJ + (k >> cs) * csK;
-                const int64_t rowCellB = (j1 >> cs) * csJ + (k >> cs) * csK;
+                // The cells of rows j0 and j1. Samples in full-resolution cells (both rows) go
+                // through fastRow; anything else (coarse, not held, clamped at the volume's end
+                // along i, MIP) takes the general path below.
+                const int64_t rowCell = (j0 >> cs) * csJ + sliceCell;
+                const int64_t rowCellB = (j1 >> cs) * csJ + sliceCell;
+                // The samples in full cells first; the rest below.
+                uint64_t* rest = restAll.data();
+                bool anyRest = false;
+                if (mip || !anyFull[static_cast<size_t>((j0 >> cs) + sliceCellRows)] ||
+                    !anyFull[static_cast<size_t>((j1 >> cs) + sliceCellRows)]) {
+                    for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
+                        const int64_t base = u0 + 64 * q;
+                        uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
+                        if (ia < ib) m &= ~spanBits(base, ia, ib);
+                        if (m) m &= bitsAt(row, base + fi + kMaskPad);
+                        rest[q] = m;
+                        anyRest |= m != 0;
+                    }
+                } else {
+                    fast.cellsA = cells_.data() + rowCell;
+                    fast.cellsB = cells_.data() + rowCellB;
+                    fast.fullA = j0 * fsj + sliceFull;
+                    fast.fullB = j1 * fsj + sliceFull;
+                    fast.f = f;
+                    fast.b = b;
+                    fast.go = go;
+                    fast.met = met;
+                    fast.stopRow = stopRow;
+                    fast.stopsRow = stopsAll ? stopsAll + v * int64_t{width_} : nullptr;
+                    fast.transmitRow = transmit ? transmit + v * int64_t{width_} : nullptr;
+                    fast.cutRow =
+                        cutMask ? cutMask->bits.data() + static_cast<size_t>(v) * cutMask->words
+                                : nullptr;
+                    anyRest = fastRow<kShade, kPerRay>(fast, wa, wb, ia, ib, row, fi + kMaskPad, fi,
+                                                       rest, samples, steps);
+                }
+                if (!anyRest) continue;
                 struct Rows {
                     const float* a = nullptr;
                     const float* b = nullptr;
@@ -728,12 +1112,6 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                 };
                 int64_t cur = -1, lastIn = -1, border = -1;
                 Rows r1, r2;
-                // The fast path's rows j0 and j1 and the row of the samples' nearest normals
-                // (in r1's cell).
-                const float* rowA = nullptr;
-                const float* rowB = nullptr;
-                const uint16_t* rowN = nullptr;
-                const int64_t nearOff = nearI ? 1 : 0;
                 // A coarse cell whose tile also holds the cell of row j1: up to coarseLast its
                 // samples read four values of that one tile.
                 const CellRef* coarse = nullptr;
@@ -743,15 +1121,15 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                 // And the bounds of a closed-form run in it but for the coarse voxel along i.
                 int64_t coarseILo = 0, coarseIHi = 0, coarseJLo = 0, coarseJHi = 0;
                 int64_t coarseKLo = 0, coarseKHi = 0;
+                // One fast-path sample of ray `u` (bit `bitNo` of word q) from its four values and
+                // the row of its nearest normal: the general code below with everything a coarse
+                // or border sample needs left out (the same operations in the same order, so the
+                // same pixels).
                 for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                     const int64_t base = u0 + 64 * q;
-                    uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
-                    if (ia < ib) m &= ~spanBits(base, ia, ib);
-                    if (!m) continue;
-                    m &= bitsAt(row, base + fi + kMaskPad);
+                    uint64_t m = rest[q];
                     while (m) {
                         const int bit = lowestBit(m);
-                        m &= m - 1;
                         const int64_t u = base + bit;
                         const int64_t i0 = u + fi;
                         const int64_t ci = i0 >> cs;
@@ -759,72 +1137,31 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                             cur = ci;
                             lastIn = border = coarseLast = -1;
                             coarse = nullptr;
+                            const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
+                            const CellRef& cb = cells_[static_cast<size_t>(rowCellB + ci * csI)];
+                            const int64_t cellEnd = (ci << cs) + cside;
                             if (rowsOf(ci, r1)) {
-                                lastIn = std::min((ci << cs) + cside - 2, ni - 2);
-                                rowA = r1.a + r1.ra;
-                                rowB = r1.b + r1.rb;
-                                if constexpr (kShade) {
-                                    const uint16_t* n = nearJ ? r1.nb : r1.na;
-                                    rowN = n ? n + (nearJ ? r1.rb : r1.ra) : nullptr;
-                                }
-                                if ((ci << cs) + cside < ni && rowsOf(ci + 1, r2))
-                                    border = (ci << cs) + cside - 1;
-                            } else {
-                                const CellRef& ca = cells_[static_cast<size_t>(rowCell + ci * csI)];
-                                const CellRef& cb =
-                                    cells_[static_cast<size_t>(rowCellB + ci * csI)];
-                                if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
-                                    coarse = &ca;
-                                    coarseLast = std::min((ci << cs) + cside - 2, ni - 2);
-                                    coarseRowA =
-                                        (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
-                                    coarseRowB =
-                                        (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
-                                    const int64_t vs = int64_t{1} << ca.s;
-                                    const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
-                                    const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
-                                                  ck0 = k >> cs << cs;
-                                    coarseILo = std::max(ci0, O[0].lo);
-                                    coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
-                                    coarseJLo = std::max({vj, cj0, O[1].lo});
-                                    coarseJHi = std::min(
-                                        {vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
-                                    coarseKLo = std::max({vk, ck0, O[2].lo});
-                                    coarseKHi =
-                                        std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
-                                }
+                                lastIn = std::min(cellEnd - 2, ni - 2);
+                                if (cellEnd < ni && rowsOf(ci + 1, r2)) border = cellEnd - 1;
+                            } else if (ca.vals && ca.s > 0 && ca.vals == cb.vals) {
+                                coarse = &ca;
+                                coarseLast = std::min(cellEnd - 2, ni - 2);
+                                coarseRowA = (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                coarseRowB = (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
+                                const int64_t vs = int64_t{1} << ca.s;
+                                const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
+                                const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
+                                              ck0 = k >> cs << cs;
+                                coarseILo = std::max(ci0, O[0].lo);
+                                coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
+                                coarseJLo = std::max({vj, cj0, O[1].lo});
+                                coarseJHi =
+                                    std::min({vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
+                                coarseKLo = std::max({vk, ck0, O[2].lo});
+                                coarseKHi = std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
                             }
                         }
-                        if (!mip && i0 <= lastIn) {
-                            // Inside a full-resolution cell: the general code below with
-                            // everything a coarse or border sample needs left out (the same
-                            // operations in the same order, so the same pixels).
-                            const int64_t x0 = i0 * r1.si, x1 = x0 + r1.si;
-                            ++samples;
-                            const float val =
-                                bilinear(rowA[x0], rowA[x1], rowB[x0], rowB[x1], fracI, fracJ);
-                            const int bin = table.bin(val);
-                            Rgba e = entries[bin];
-                            if constexpr (kShade) {
-                                if (!opaque[bin]) continue;
-                                const unsigned normal = rowN ? rowN[x0 + nearOff * r1.si] : 0u;
-                                const float d = shadeTable_[2u * normal],
-                                            sp = shadeTable_[2u * normal + 1] * e.a;
-                                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
-                                     std::min(e.b * d + sp, e.a), e.a};
-                                ++steps;
-                            } else {
-                                steps += opaque[bin];
-                            }
-                            Rgba& acc =
-                                inner && (met[static_cast<size_t>(q)] >> bit & 1) ? b[u] : f[u];
-                            const float tr = 1.0f - acc.a;
-                            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b,
-                                   acc.a + tr * e.a};
-                            if (terminate && acc.a >= (kPerRay ? stopRow[u - u0] : stopAlpha))
-                                stopRay(q, bit, u);
-                            continue;
-                        }
+                        m &= m - 1;
                         float val;
                         int64_t count = 1;
                         // Where the sample's normal is, read only if the sample shows.
@@ -976,8 +1313,8 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                             }
                             if constexpr (kShade) {
                                 const unsigned normal = normalAt ? *normalAt : 0u;
-                                const float d = shadeTable_[2u * normal],
-                                            sp = shadeTable_[2u * normal + 1] * e.a;
+                                const float d = shadeTable_[kShadeStride * normal],
+                                            sp = shadeTable_[kShadeStride * normal + 1] * e.a;
                                 e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
                                      std::min(e.b * d + sp, e.a), e.a};
                             }
@@ -1031,9 +1368,18 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
     assert(!part.cut || (part.cut->width == width_ && part.cut->height == height_));
     assert(!part.transmit || part.transmit->size() == static_cast<size_t>(width_) * height_);
     assert(!part.stops || part.stops->size() == static_cast<size_t>(width_) * height_);
-    if (front.width() != width_ || front.height() != height_) front = Image(width_, height_);
-    if (inner && (back.width() != width_ || back.height() != height_))
-        back = Image(width_, height_);
+    // Images made here are all zero: every ray's pixels start cleared.
+    bool cleared = true;
+    if (front.width() != width_ || front.height() != height_)
+        front = Image(width_, height_);
+    else
+        cleared = false;
+    if (inner) {
+        if (back.width() != width_ || back.height() != height_)
+            back = Image(width_, height_);
+        else
+            cleared = false;
+    }
     const int threads = std::clamp(options_.threads, 1, 64);
     // A lattice's rows (PartRender::rowStep, rowPhase) and, off it, the image's first and last.
     const int rowStep = std::max(1, part.rowStep);
@@ -1046,17 +1392,17 @@ RenderStats ShearWarp::renderShell(const Box& outer, const Box* inner, Image& fr
             if (inner || part.transmit) {
                 if (shade_)
                     renderRows<true, true>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
-                                           inner, front, back, part, stats);
+                                           inner, front, back, part, cleared, stats);
                 else
                     renderRows<false, true>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
-                                            inner, front, back, part, stats);
+                                            inner, front, back, part, cleared, stats);
             } else {
                 if (shade_)
                     renderRows<true, false>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd, outer,
-                                            inner, front, back, part, stats);
+                                            inner, front, back, part, cleared, stats);
                 else
                     renderRows<false, false>(bandFirst, bandStep, rowStepOf, rowFirst, rowEnd,
-                                             outer, inner, front, back, part, stats);
+                                             outer, inner, front, back, part, cleared, stats);
             }
         };
         run(first, step, rowStep, rowPhase, height_);
@@ -1240,17 +1586,8 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             span(wv0_ + wvy_ * y, wvx_, changed->y0 - 1, changed->y1, xFirst, xLast);
             xFirst = std::max(xFirst, 0);
         }
-        for (int x = xFirst; x < xLast; ++x) {
-            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
-            // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
-            // of half-transparent pixels fades out past the volume.
-            if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
-                dst[x] = Rgba{};
-                continue;
-            }
-            const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
-            const float wx = static_cast<float>(u - static_cast<double>(x0));
-            const float wy = static_cast<float>(v - static_cast<double>(y0r));
+        // Pixel x from its intermediate cell (x0, y0r) and weights, once inside the image.
+        auto pixel = [&](int x, int64_t x0, int64_t y0r, float wx, float wy) {
             Rgba a, b, c, d;
             if (x0 + 1 < w && y0r + 1 < h) {
                 const Rgba* p = &im.at(static_cast<int>(x0), static_cast<int>(y0r));
@@ -1274,6 +1611,50 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             const F4 top = fa + wx * (fb - fa), bottom = fc + wx * (fd - fc);
             const F4 mixed = top + wy * (bottom - top);
             dst[x] = {mixed[0], mixed[1], mixed[2], mixed[3]};
+        };
+        int x = xFirst;
+#if defined(__SSE2__)
+        // Two pixels' coordinates at once: the same double operations per lane as below (and
+        // inside the image u, v >= 0, so truncation is floorToInt), then each pixel as below.
+        const __m128d wu0 = _mm_set1_pd(wu0_), wux = _mm_set1_pd(wux_), wuy = _mm_set1_pd(wuy_ * y);
+        const __m128d wv0 = _mm_set1_pd(wv0_), wvx = _mm_set1_pd(wvx_), wvy = _mm_set1_pd(wvy_ * y);
+        const __m128d zero = _mm_setzero_pd(), uMax = _mm_set1_pd(w - 1), vMax = _mm_set1_pd(h - 1);
+        for (; x + 1 < xLast; x += 2) {
+            const __m128d xs = _mm_set_pd(x + 1, x);
+            const __m128d u = _mm_add_pd(_mm_add_pd(wu0, _mm_mul_pd(wux, xs)), wuy);
+            const __m128d v = _mm_add_pd(_mm_add_pd(wv0, _mm_mul_pd(wvx, xs)), wvy);
+            const int inside = _mm_movemask_pd(
+                _mm_and_pd(_mm_and_pd(_mm_cmpge_pd(u, zero), _mm_cmpge_pd(v, zero)),
+                           _mm_and_pd(_mm_cmple_pd(u, uMax), _mm_cmple_pd(v, vMax))));
+            if (!inside) {
+                dst[x] = dst[x + 1] = Rgba{};
+                continue;
+            }
+            const __m128i ui = _mm_cvttpd_epi32(u), vi = _mm_cvttpd_epi32(v);
+            alignas(16) int32_t cell[8];
+            alignas(16) float weight[8];
+            _mm_store_si128(reinterpret_cast<__m128i*>(cell), _mm_unpacklo_epi64(ui, vi));
+            _mm_store_ps(weight, _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, _mm_cvtepi32_pd(ui))),
+                                               _mm_cvtpd_ps(_mm_sub_pd(v, _mm_cvtepi32_pd(vi)))));
+            for (int l = 0; l < 2; ++l) {
+                if (inside >> l & 1)
+                    pixel(x + l, cell[l], cell[2 + l], weight[l], weight[2 + l]);
+                else
+                    dst[x + l] = Rgba{};
+            }
+        }
+#endif
+        for (; x < xLast; ++x) {
+            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
+            // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
+            // of half-transparent pixels fades out past the volume.
+            if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
+                dst[x] = Rgba{};
+                continue;
+            }
+            const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
+            pixel(x, x0, y0r, static_cast<float>(u - static_cast<double>(x0)),
+                  static_cast<float>(v - static_cast<double>(y0r)));
         }
     }
 }

@@ -143,9 +143,10 @@ private:
     // Bands firstBand, firstBand + bandStep, ... of kBandRows of the rows rowFirst + m·rowStep
     // before rowEnd.
     template <bool kShade, bool kPerRay>
+    // `cleared`: the images were made (all zero) by this render, so rays need not clear them.
     void renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
                     const Box& outer, const Box* inner, Image& front, Image& back,
-                    const PartRender& part, RenderStats& stats) const;
+                    const PartRender& part, bool cleared, RenderStats& stats) const;
     void warpRows(const Image& intermediate, Image& out, int y0, int y1,
                   const PixelWindow* changed) const;
 
@@ -167,6 +168,9 @@ private:
         const uint16_t* normals = nullptr;
         int64_t off = 0, si = 0, sj = 0, sk = 0;
         int s = 0;
+        // A full-resolution tile of the cell's side: its strides are every such tile's, so the
+        // fast path needs only vals + off.
+        bool full = false;
         int64_t index(int64_t i, int64_t j, int64_t k) const {
             return (i >> s) * si + (j >> s) * sj + (k >> s) * sk + off;
         }
