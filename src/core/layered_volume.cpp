@@ -219,6 +219,22 @@ const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
     return brickBins_;
 }
 
+namespace {
+
+// l, h taken down to the min and up to the max of a box's 8 corners among a tile's values (the
+// offsets already times the strides): a brick of a coarse tile reads at most two values per axis.
+inline void cornersMinMax(const float* v, int64_t x0, int64_t x1, int64_t y0, int64_t y1,
+                          int64_t z0, int64_t z1, float& l, float& h) {
+    const float corners[8] = {v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
+                              v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
+    for (const float x : corners) {
+        l = x < l ? x : l;
+        h = x > h ? x : h;
+    }
+}
+
+} // namespace
+
 void LayeredVolume::updateBricks(int share, int shares) const {
     constexpr int64_t side = int64_t{1} << kBrickShift;
     const Dims& dims = layout_.dims();
@@ -291,13 +307,7 @@ void LayeredVolume::updateBricks(int share, int shares) const {
                         const int64_t z0 = first[2][bz - own0[2]], z1 = last[2][bz - own0[2]];
                         float l = inf, h = -inf;
                         if (coarse) {
-                            const float corners[8] = {
-                                v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
-                                v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
-                            for (const float x : corners) {
-                                l = x < l ? x : l;
-                                h = x > h ? x : h;
-                            }
+                            cornersMinMax(v, x0, x1, y0, y1, z0, z1, l, h);
                         } else {
                             for (int64_t z = z0; z <= z1; z += stride[2])
                                 for (int64_t y = y0; y <= y1; y += stride[1])
@@ -353,13 +363,7 @@ void LayeredVolume::updateBricks(int share, int shares) const {
                             const int64_t x0 = t0i[0], x1 = t1i[0];
                             const int64_t y0 = t0i[1] * n, y1 = t1i[1] * n;
                             const int64_t z0 = t0i[2] * n * n, z1 = t1i[2] * n * n;
-                            const float corners[8] = {
-                                v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
-                                v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
-                            for (const float x : corners) {
-                                l = x < l ? x : l;
-                                h = x > h ? x : h;
-                            }
+                            cornersMinMax(v, x0, x1, y0, y1, z0, z1, l, h);
                             return;
                         }
                         for (int64_t z = t0i[2]; z <= t1i[2]; ++z)

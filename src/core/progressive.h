@@ -48,8 +48,6 @@ public:
     const Image& update(const LayeredVolume& volume);
     const UpdateStats& lastUpdate() const { return stats_; }
     const Image& image() const { return image_; }
-    // The composed intermediate image the last update warped (shear-warp's sheared space).
-    const Image& intermediate() const { return composed_; }
     const std::vector<Box>& shells() const { return shells_; }
 
 private:
