@@ -318,8 +318,9 @@ TEST(Culling, oursReachTheFullResolutionFoveaWhenTheServerSaysItsSequencesAreIn)
     if (!f.server) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
     // ct-bone culls most of the fovea's nodes. Our schemes' cuts are the server's, so without
     // NodeEnvelope.fovea_sequences a viewer could count a culled fovea node only at the end.
-    // Paced, so that what comes after the fovea takes time.
-    const auto paced = serveOnLoopback(f.store, 200'000);
+    // Paced, so that what comes after the fovea takes time: at 50 KB/s several of the viewer's
+    // polls even under a sanitizer on a loaded machine (at 200 KB/s one poll once took it all).
+    const auto paced = serveOnLoopback(f.store, 50'000);
     for (const Scheme scheme : {Scheme::FoveaFirst, Scheme::FovealPriority}) {
         ViewSessionOptions o =
             f.session(std::string("fovea-") + std::string(schemeName(scheme)), "ct-bone");
