@@ -358,9 +358,9 @@ TEST(CoarseRays, aCoarseVolumeCastsARayPerCoarseVoxel) {
 
 TEST(CoarseRays, onTheMriHeadLayerRaysLieAboutAsCloseToTheTruthAsFullRays) {
     // The thesis setting (ch2, fovea (100,105,75) size 50), region-based to the end, 128²:
-    // against the ray-cast truth, the layer-ray image is within 2.5 dB of the full-ray one over
+    // against the ray-cast truth, the layer-ray image is within 2 dB of the full-ray one over
     // the whole image and within 1.5 dB in the fovea window; under the surface preset within
-    // 0.5 dB (docs/rendering.md: it is closer there).
+    // 0.5 dB (docs/rendering.md: it is about as close there, or closer).
     const auto path = fovea::testing::mriPath("ch2.nii.gz");
     if (!path) GTEST_SKIP() << "ch2.nii.gz (mricron-data) not installed";
     const auto head = fovea::testing::readMri(*path);
@@ -394,7 +394,7 @@ TEST(CoarseRays, onTheMriHeadLayerRaysLieAboutAsCloseToTheTruthAsFullRays) {
             }
             const std::string what = std::string(preset) + " " + std::to_string(yaw);
             const bool surface = std::string(preset) == "mri-skin";
-            EXPECT_GT(db[1][0], db[0][0] - (surface ? 0.5 : 2.5)) << what;
+            EXPECT_GT(db[1][0], db[0][0] - (surface ? 0.5 : 2.0)) << what;
             EXPECT_GT(db[1][1], db[0][1] - (surface ? 0.5 : 1.5)) << what;
             EXPECT_GT(db[1][1], 20.0) << what;
             std::printf("%s: full rays %.2f / %.2f dB, layer rays %.2f / %.2f dB (whole / fovea)\n",
@@ -442,4 +442,32 @@ TEST(CoarseRays, threadsChangeNoBitOfAnyIteration) {
             }
         }
     EXPECT_GT(compared, 10);
+}
+
+TEST(RayLattice, markSamplesInMarksExactlyTheRaysWithASampleInTheBox) {
+    // Paths come from ShearWarp::markSamplesIn: against the renderer itself, whose pixel is
+    // non-zero exactly where its ray has a sample in the box (every voxel opaque, no
+    // termination). The box's sheared outline, not its bounding rectangle (which once put a
+    // dark seam along the fovea's shell at an oblique view).
+    Volume volume = fovea::testing::seededVolume({40, 36, 30}, VoxelType::U8, 3);
+    for (auto& v : volume.voxels) v = 200;
+    volume.voxels[0] = 0;
+    const LayeredVolume held = LayeredVolume::fromVolume(volume, Layout(volume.info.dims, {}));
+    int64_t marked = 0;
+    for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {30.0, 20.0}, {120.0, -35.0}}) {
+        const ShearWarp sw(held, testTf(), makeView(yaw, pitch, 64, 64), exact());
+        const Box box = sw.samplesOf(Box{{5, 7, 3}, {20, 15, 12}}, false);
+        RayMask rays;
+        rays.reset(sw.intermediateWidth(), sw.intermediateHeight());
+        sw.markSamplesIn(box, rays);
+        Image front, back;
+        sw.renderShell(box, nullptr, front, back);
+        for (int v = 0; v < sw.intermediateHeight(); ++v)
+            for (int u = 0; u < sw.intermediateWidth(); ++u) {
+                const bool set = rays.row(v)[u >> 6] >> (u & 63) & 1;
+                EXPECT_EQ(set, front.at(u, v).a > 0) << yaw << ": " << u << "," << v;
+                marked += set;
+            }
+    }
+    EXPECT_GT(marked, 500);
 }

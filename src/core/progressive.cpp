@@ -162,17 +162,9 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
 
 void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
     const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
-    // The rays with a sample in sample box b: those reading b less its first voxel along i and j
-    // read b's samples exactly (a sample at i reads i and i + 1).
     auto raysWithSamplesIn = [&](const Box& b, RayMask& rays) {
         rays.reset(w, h);
-        Box read = sw.voxelsRead(b);
-        for (int a = 0; a < 3; ++a)
-            if (a != sw.principalAxis() && read.size[a] > 1) {
-                read.origin[a] += 1;
-                read.size[a] -= 1;
-            }
-        if (read.size[0] > 0 && read.size[1] > 0 && read.size[2] > 0) sw.markReads(read, rays);
+        sw.markSamplesIn(b, rays);
     };
     std::vector<uint8_t>& path = paths_[p];
     path.assign(static_cast<size_t>(w) * static_cast<size_t>(h),

@@ -1549,6 +1549,21 @@ bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
     return marked;
 }
 
+void ShearWarp::markSamplesIn(const Box& samples, RayMask& rays) const {
+    int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
+    for (int a = 0; a < 3; ++a) {
+        const int obj = axis_[a];
+        lo[a] = std::max<int64_t>(samples.origin[obj], 0);
+        hi[a] = std::min(samples.origin[obj] + samples.size[obj], n_[a]);
+        if (lo[a] >= hi[a]) return;
+    }
+    // Ray (u, v) samples slice k at (u + floorI[k], v + floorJ[k]).
+    for (int64_t k = lo[2]; k < hi[2]; ++k) {
+        const size_t s = static_cast<size_t>(k);
+        rays.add(lo[0] - floorI_[s], hi[0] - floorI_[s], lo[1] - floorJ_[s], hi[1] - floorJ_[s]);
+    }
+}
+
 RenderStats ShearWarp::renderAll(Image& intermediate) const {
     const Box all{{0, 0, 0}, volume_.dims()};
     Image unused;

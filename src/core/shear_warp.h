@@ -131,6 +131,9 @@ public:
     // Only rows of `share`; returns whether it marked a ray, and sets rays.any as RayMask::add.
     bool markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops = nullptr,
                    const RowShare& share = {}) const;
+    // Adds to `rays` every ray with a sample in sample box `samples` (slice by slice, so the
+    // box's sheared outline, not its bounding rectangle).
+    void markSamplesIn(const Box& samples, RayMask& rays) const;
     // The whole volume into one intermediate image.
     RenderStats renderAll(Image& intermediate) const;
     // Bilinear 2D warp of an intermediate image into the view's image.
