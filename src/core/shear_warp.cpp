@@ -1557,10 +1557,31 @@ void ShearWarp::markSamplesIn(const Box& samples, RayMask& rays) const {
         hi[a] = std::min(samples.origin[obj] + samples.size[obj], n_[a]);
         if (lo[a] >= hi[a]) return;
     }
-    // Ray (u, v) samples slice k at (u + floorI[k], v + floorJ[k]).
-    for (int64_t k = lo[2]; k < hi[2]; ++k) {
-        const size_t s = static_cast<size_t>(k);
-        rays.add(lo[0] - floorI_[s], hi[0] - floorI_[s], lo[1] - floorJ_[s], hi[1] - floorJ_[s]);
+    // Ray (u, v) samples slice k at (u + floorI[k], v + floorJ[k]). Row v meets the box in the
+    // slices where lo_j <= v + floorJ[k] < hi_j, a run of them (floorJ is monotonic in k); over
+    // that run its rays meeting it form one span of u (floorI is monotonic and steps by at most
+    // one a slice), from the run's first and last slice.
+    const int64_t* fj = floorJ_.data();
+    const bool rising = fj[hi[2] - 1] >= fj[lo[2]];
+    auto firstAtLeast = [&](int64_t value) { // the first slice of the box with floorJ >= value
+        int64_t a = lo[2], b = hi[2];
+        while (a < b) {
+            const int64_t m = (a + b) / 2;
+            if (rising ? fj[m] >= value : fj[m] < value)
+                b = m;
+            else
+                a = m + 1;
+        }
+        return a;
+    };
+    for (int64_t v = 0; v < height_; ++v) {
+        // Slices with floorJ in [lo_j - v, hi_j - v).
+        int64_t ka = firstAtLeast(lo[1] - v), kb = firstAtLeast(hi[1] - v);
+        if (!rising) std::swap(ka, kb);
+        if (ka >= kb) continue;
+        const int64_t fa = floorI_[static_cast<size_t>(ka)],
+                      fb = floorI_[static_cast<size_t>(kb - 1)];
+        rays.add(lo[0] - std::max(fa, fb), hi[0] - std::min(fa, fb), v, v + 1);
     }
 }
 
