@@ -32,6 +32,10 @@ bool parseRays(const std::string& text);
 inline constexpr const char* kRaysHelp =
     "Progressive rays: layer (each region at its own resolution, the thesis's rule) or full "
     "(one per pixel, the held volume's exact image)";
+// The benches' --rays: full by default there, so that schedules are compared on their data.
+inline constexpr const char* kBenchRaysHelp =
+    "Progressive rays: full (default here: the held volume's exact image, so schedules compare "
+    "on their data) or layer (the viewer's)";
 // Installs SIGINT and SIGTERM handlers that set the returned flag (lock-free, so a handler may),
 // for the long-running commands' loops to poll.
 const std::atomic<bool>& stopOnSignals();

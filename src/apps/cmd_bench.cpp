@@ -204,9 +204,7 @@ Command addBenchCommand(CLI::App& fovea) {
     render->add_option("--csv", args->csv, "Write the table here (default: standard output)");
     render->add_option("--frames", args->frames, "Write each iteration's image here as PNG");
     render->add_option("--repeats", args->repeats, "Runs; render times are the fastest");
-    render->add_option("--rays", args->rays,
-                       "Progressive rays: full (default here: the held volume's exact image, so "
-                       "schedules compare on their data) or layer (the viewer's)");
+    render->add_option("--rays", args->rays, kBenchRaysHelp);
     render->add_flag("--per-node", args->perNode,
                      "A row after every node, not every iteration (the finest step curve)");
     auto thesis = std::make_shared<std::function<int()>>();

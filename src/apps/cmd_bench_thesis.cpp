@@ -563,9 +563,7 @@ void addBenchThesisCommand(CLI::App& bench, std::function<int()>& run) {
         "--tf", args->tf,
         "Transfer function preset, JSON file or mri-grey-x3 (default: mri-grey for ch2 and "
         "--source, mri-grey-x3 for inia19)");
-    app->add_option("--rays", args->rays,
-                    "Progressive rays: full (default here: the held volume's exact image, so "
-                    "schedules compare on their data) or layer (the viewer's)");
+    app->add_option("--rays", args->rays, kBenchRaysHelp);
     app->add_option("--repeats", args->repeats, "Renders per iteration; times are the fastest")
         ->capture_default_str();
     app->add_option("--cap", args->cap, "Seconds a run may take before it counts as failed")

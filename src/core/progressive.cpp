@@ -162,16 +162,17 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
 
 void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
     const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
-    auto raysWithSamplesIn = [&](const Box& b, RayMask& rays) {
-        rays.reset(w, h);
-        sw.markSamplesIn(b, rays);
-    };
-    std::vector<uint8_t>& path = paths_[p];
+    Fill& fill = fills_[p];
+    std::vector<uint8_t>& path = fill.paths;
     path.assign(static_cast<size_t>(w) * static_cast<size_t>(h),
                 static_cast<uint8_t>(RayPath::Misses));
-    raysWithSamplesIn(samples_[p], pathOuter_);
+    pathOuter_.reset(w, h);
+    sw.markSamplesIn(samples_[p], pathOuter_);
     const bool hasInner = p + 1 < samples_.size();
-    if (hasInner) raysWithSamplesIn(samples_[p + 1], pathInner_);
+    if (hasInner) {
+        pathInner_.reset(w, h);
+        sw.markSamplesIn(samples_[p + 1], pathInner_);
+    }
     for (int v = 0; v < h; ++v) {
         uint8_t* row = path.data() + static_cast<size_t>(v) * w;
         for (int64_t q = 0; q < pathOuter_.words; ++q) {
@@ -183,8 +184,8 @@ void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
         }
     }
     // The part's pixels lie in its outer box's projection: outside it, nothing to fill.
-    reach_[p] = windowOf(pathOuter_);
-    pathsMade_[p] = 1;
+    fill.reach = windowOf(pathOuter_);
+    fill.made = true;
 }
 
 const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
@@ -259,11 +260,12 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         relattice[p] = !all_ && !(lattices[p] == lattices_[p]);
     }
     lattices_ = lattices;
-    if (all_ || paths_.size() != parts) {
-        paths_.resize(parts);
-        pathsMade_.assign(parts, 0);
-        across_.assign(parts, {});
-        reach_.assign(parts, {});
+    if (all_ || fills_.size() != parts) {
+        fills_.resize(parts);
+        for (Fill& f : fills_) {
+            f.made = false;
+            f.acrossFor = RayLattice{-1, 0, 0};
+        }
     }
     // Occlusion: parts are rendered from the outside in, each given what the front images of
     // the parts around it let through, so a ray hidden behind them stops early or is not cast.
@@ -440,13 +442,14 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     fill = windowOf(masks_[p]);
                     fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
                 }
-                if (!pathsMade_[p]) markPaths(sw, p);
-                const PixelWindow& in = reach_[p];
+                Fill& state = fills_[p];
+                if (!state.made) markPaths(sw, p);
+                const PixelWindow& in = state.reach;
                 fill = {std::max(fill.x0, in.x0), std::max(fill.y0, in.y0),
                         std::min(fill.x1, in.x1), std::min(fill.y1, in.y1)};
-                if (!(across_[p].lattice == lattices[p])) {
-                    across_[p].lattice = lattices[p];
-                    across_[p].pixels = pixelsAcrossPaths(lattices[p], w, h, paths_[p]);
+                if (!(state.acrossFor == lattices[p])) {
+                    state.acrossFor = lattices[p];
+                    state.across = pixelsAcrossPaths(lattices[p], w, h, state.paths);
                 }
                 // Bands of rows of each image, shared over the threads: a pixel's fill reads
                 // lattice pixels only, so any split gives the same pixels.
@@ -460,7 +463,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                         std::max(fill.y0, 0) + static_cast<int>(item / images) * kFillRows;
                     const PixelWindow band{fill.x0, y0, fill.x1, std::min(y0 + kFillRows, fill.y1)};
                     fillBetweenLattice(im, lattices[p], band);
-                    refillAcrossPaths(im, lattices[p], band, paths_[p], across_[p].pixels);
+                    refillAcrossPaths(im, lattices[p], band, state.paths, state.across);
                 });
                 filled[p] = fill;
             }

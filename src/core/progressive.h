@@ -61,19 +61,18 @@ private:
     std::vector<uint64_t> seen_; // cell generations at the last update
     std::vector<Box> changed_;   // boxes of cells whose generation changed, this update
     std::vector<RayMask> masks_; // per part, the rays this update redoes
-    // Per part, the lattice of its rays (RenderOptions::coarseRays) and, per intermediate pixel,
-    // where the ray through it goes (RayPath): the fill keeps to rays that go the same way.
+    // Per part, the lattice of its rays (RenderOptions::coarseRays), and what its fill needs.
     std::vector<RayLattice> lattices_;
-    std::vector<std::vector<uint8_t>> paths_;
-    std::vector<uint8_t> pathsMade_; // per part: paths_ holds this view's and shells' paths
-    RayMask pathOuter_, pathInner_;
-    struct Across { // per part, pixelsAcrossPaths for its lattice
-        RayLattice lattice{-1, 0, 0};
-        std::vector<int32_t> pixels;
+    struct Fill {
+        bool made = false;          // the paths below are this view's and shells'
+        std::vector<uint8_t> paths; // per intermediate pixel, where its ray goes (RayPath)
+        PixelWindow reach;          // the pixels its rays can meet
+        RayLattice acrossFor{-1, 0, 0};
+        std::vector<int32_t> across; // pixelsAcrossPaths for that lattice
     };
-    std::vector<Across> across_;
-    std::vector<PixelWindow> reach_; // per part, the pixels its rays can meet (markPaths)
-    // Makes paths_[p] (when a coarse part first fills).
+    std::vector<Fill> fills_;
+    RayMask pathOuter_, pathInner_;
+    // Makes fills_[p]'s paths and reach (when a coarse part first fills).
     void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside
     // the one being rendered let through; per part, the rays that cut short and what was let
