@@ -4,6 +4,10 @@
 #include <span>
 #include <vector>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace fovea {
 
 // Premultiplied RGBA: colour already multiplied by its opacity, so compositing is one
@@ -18,6 +22,26 @@ inline Rgba over(const Rgba& front, const Rgba& back) {
     const float t = 1.0f - front.a;
     return {front.r + t * back.r, front.g + t * back.g, front.b + t * back.b, front.a + t * back.a};
 }
+
+#if defined(__SSE2__)
+// Pixels as four lanes (r, g, b, a), for the hot loops that compose or interpolate images: the
+// same operations per channel as over() and a scalar lerp, so the same bits.
+inline __m128 loadPixel(const Rgba& p) {
+    return _mm_loadu_ps(&p.r);
+}
+inline void storePixel(Rgba& p, __m128 v) {
+    _mm_storeu_ps(&p.r, v);
+}
+inline __m128 overLanes(__m128 front, __m128 back) {
+    const __m128 t =
+        _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(front, front, _MM_SHUFFLE(3, 3, 3, 3)));
+    return _mm_add_ps(front, _mm_mul_ps(t, back));
+}
+// x + t · (y - x) per channel.
+inline __m128 lerpLanes(__m128 x, __m128 y, __m128 t) {
+    return _mm_add_ps(x, _mm_mul_ps(t, _mm_sub_ps(y, x)));
+}
+#endif
 
 // [x0, x1) x [y0, y1) in pixels (users clip it to the image).
 struct PixelWindow {

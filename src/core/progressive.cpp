@@ -4,6 +4,7 @@
 #include "ray_lattice.h"
 
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <tuple>
 
@@ -437,7 +438,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             if (lattices[p].shift > 0) {
                 // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
                 PixelWindow fill{0, 0, w, h};
+                // After a partial render only the pixels around the rays it redid can change.
+                const RayMask* changedRays = nullptr;
                 if (!all_ && !relattice[p]) {
+                    changedRays = &masks_[p];
                     const int reach = (1 << lattices[p].shift) - 1;
                     fill = windowOf(masks_[p]);
                     fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
@@ -462,7 +466,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     const int y0 =
                         std::max(fill.y0, 0) + static_cast<int>(item / images) * kFillRows;
                     const PixelWindow band{fill.x0, y0, fill.x1, std::min(y0 + kFillRows, fill.y1)};
-                    fillBetweenLattice(im, lattices[p], band);
+                    fillBetweenLattice(im, lattices[p], band, changedRays);
                     refillAcrossPaths(im, lattices[p], band, state.paths, state.across);
                 });
                 filled[p] = fill;
@@ -499,9 +503,30 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             shown.push_back(static_cast<size_t>(i));
     // The composition of window `win`'s rows of `share`, pixel by pixel: what composeUnder,
     // composeOver (composeMax) do image by image, the same operations in the same order.
+    constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
     auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
         share.forRows(win.y0, win.y1, [&](int64_t row) {
             const int v = static_cast<int>(row);
+#if defined(__SSE2__)
+            if (!mip && shown.size() <= kMaxShown) {
+                // The row's pixels of each image, inside out.
+                std::array<const Rgba*, kMaxShown> fronts, backs;
+                for (size_t n = 0; n < shown.size(); ++n) {
+                    fronts[n] = &front_[shown[n]].at(0, v);
+                    backs[n] = &back_[shown[n]].at(0, v);
+                }
+                const Rgba* inner = &front_[static_cast<size_t>(L)].at(0, v);
+                Rgba* out = &composed_.at(0, v);
+                for (int u = win.x0; u < win.x1; ++u) {
+                    __m128 c = loadPixel(inner[u]);
+                    for (size_t n = 0; n < shown.size(); ++n)
+                        c = overLanes(overLanes(loadPixel(fronts[n][u]), c),
+                                      loadPixel(backs[n][u]));
+                    storePixel(out[u], c);
+                }
+                return;
+            }
+#endif
             for (int u = win.x0; u < win.x1; ++u) {
                 Rgba c = front_[static_cast<size_t>(L)].at(u, v);
                 for (const size_t p : shown) {

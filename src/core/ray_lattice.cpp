@@ -60,10 +60,12 @@ void keepLattice(RayMask& rays, const RayLattice& lattice) {
 
 namespace {
 
+#if !defined(__SSE2__)
 Rgba lerp(const Rgba& x, const Rgba& y, float t) {
     return {x.r + t * (y.r - x.r), x.g + t * (y.g - x.g), x.b + t * (y.b - x.b),
             x.a + t * (y.a - x.a)};
 }
+#endif
 
 float weightOf(int u, int a, int b) {
     return a == b ? 0.0f : static_cast<float>(u - a) / static_cast<float>(b - a);
@@ -71,7 +73,8 @@ float weightOf(int u, int a, int b) {
 
 } // namespace
 
-void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window) {
+void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window,
+                        const RayMask* changed) {
     if (lattice.shift == 0) return;
     const int w = image.width(), h = image.height();
     const int x0 = std::max(window.x0, 0), x1 = std::min(window.x1, w);
@@ -84,40 +87,104 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
         int a, b;
         float t;
     };
-    std::vector<Column> columns(static_cast<size_t>(x1 - x0));
+    const int n = x1 - x0;
+    std::vector<Column> columns(static_cast<size_t>(n));
     for (int u = x0; u < x1; ++u) {
         Column& c = columns[static_cast<size_t>(u - x0)];
         lattice.aroundColumn(u, w, c.a, c.b);
         c.t = weightOf(u, c.a, c.b);
     }
-    std::vector<Rgba> upper(static_cast<size_t>(x1 - x0)), lower(upper.size());
+    // The stretches of columns [first, last) (from x0) redone between lattice rows c and d:
+    // all, or (with `changed`) those with a changed lattice pixel around them. Lattice columns
+    // are at most 2^shift apart, so a pixel's are within 2^shift - 1 of it.
+    struct Span {
+        int first, last;
+        bool operator==(const Span&) const = default;
+    };
+    std::vector<Span> spans, lowerSpans; // lowerSpans: those `lower` holds
+    const int reach = (1 << lattice.shift) - 1;
+    auto spansOf = [&](int c, int d) {
+        spans.clear();
+        if (!changed) {
+            spans.push_back({0, n});
+            return;
+        }
+        const uint64_t* rc = changed->row(c);
+        const uint64_t* rd = changed->row(d);
+        const int ua = std::max(0, x0 - reach), ub = std::min(w, x1 + reach);
+        // A word at a time: from its first changed lattice pixel to its last (a few pixels
+        // more than needed where changes are sparse, a span per word where they are dense).
+        for (int q = ua >> 6; q <= (ub - 1) >> 6; ++q) {
+            const uint64_t m = rc[q] | rd[q];
+            if (!m) continue;
+            const int lo = std::max(q * 64 + __builtin_ctzll(m), ua);
+            const int hi = std::min(q * 64 + 63 - __builtin_clzll(m), ub - 1);
+            if (lo > hi) continue;
+            const int first = std::max(lo - reach, x0) - x0;
+            const int last = std::min(hi + reach + 1, x1) - x0;
+            if (first >= last) continue;
+            if (!spans.empty() && first <= spans.back().last)
+                spans.back().last = std::max(spans.back().last, last);
+            else
+                spans.push_back({first, last});
+        }
+    };
+    std::vector<Rgba> upper(static_cast<size_t>(n)), lower(upper.size());
     auto alongU = [&](int row, std::vector<Rgba>& out) {
         const Rgba* r = &image.at(0, row);
-        for (size_t i = 0; i < columns.size(); ++i)
-            out[i] = lerp(r[columns[i].a], r[columns[i].b], columns[i].t);
+        for (const Span& span : spans)
+            for (int i = span.first; i < span.last; ++i) {
+                const Column& col = columns[static_cast<size_t>(i)];
+#if defined(__SSE2__)
+                storePixel(out[static_cast<size_t>(i)],
+                           lerpLanes(loadPixel(r[col.a]), loadPixel(r[col.b]), _mm_set1_ps(col.t)));
+#else
+                out[static_cast<size_t>(i)] = lerp(r[col.a], r[col.b], col.t);
+#endif
+            }
     };
     int done = -1; // the lattice row `lower` holds
     for (int v = y0; v < y1;) {
         int c = 0, d = 0;
         lattice.aroundRow(v, h, c, d);
-        if (done == c) {
-            std::swap(upper, lower);
-        } else {
-            alongU(c, upper);
-        }
-        if (d != c) alongU(d, lower);
-        done = d;
         const int end = c == d ? v + 1 : std::min(d, y1);
-        for (; v < end; ++v) {
-            Rgba* out = &image.at(0, v);
-            const float t = weightOf(v, c, d);
-            for (int u = x0; u < x1; ++u) {
-                const size_t i = static_cast<size_t>(u - x0);
-                if (v == c && columns[i].a == columns[i].b) continue; // a lattice pixel
-                out[u] = c == d ? upper[i] : lerp(upper[i], lower[i], t);
-            }
+        spansOf(c, d);
+        if (spans.empty()) {
+            v = end;
+            continue;
         }
-        if (c == d) done = -1;
+        if (done == c && spans == lowerSpans)
+            std::swap(upper, lower);
+        else
+            alongU(c, upper);
+        if (d != c) {
+            alongU(d, lower);
+            lowerSpans = spans;
+        }
+        done = c == d ? -1 : d;
+        for (; v < end; ++v) {
+            Rgba* out = &image.at(x0, v);
+            if (c == d) { // a lattice row: all but its lattice pixels
+                for (const Span& span : spans)
+                    for (int i = span.first; i < span.last; ++i)
+                        if (columns[static_cast<size_t>(i)].a != columns[static_cast<size_t>(i)].b)
+                            out[i] = upper[static_cast<size_t>(i)];
+                continue;
+            }
+            const float t = weightOf(v, c, d);
+#if defined(__SSE2__)
+            const __m128 t4 = _mm_set1_ps(t);
+#endif
+            for (const Span& span : spans)
+                for (int i = span.first; i < span.last; ++i) {
+                    const size_t at = static_cast<size_t>(i);
+#if defined(__SSE2__)
+                    storePixel(out[i], lerpLanes(loadPixel(upper[at]), loadPixel(lower[at]), t4));
+#else
+                    out[i] = lerp(upper[at], lower[at], t);
+#endif
+                }
+        }
     }
 }
 

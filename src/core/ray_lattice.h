@@ -47,8 +47,12 @@ enum class RayPath : uint8_t { Misses = 0, Around = 1, Through = 2 };
 // Rewrites every pixel of `window` (clipped to the image) that is not on the lattice by bilinear
 // interpolation of the lattice pixels around it (premultiplied RGBA, so colour and opacity
 // interpolate together). It reads lattice rows and columns outside the window where the
-// window's pixels lie between them.
-void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window);
+// window's pixels lie between them. With `changed` (the lattice rays rewritten since the last
+// fill) only the pixels with one of those around them (and maybe a few more): the others would
+// come out as they are. Every pixel it rewrites that refillAcrossPaths would must be refilled
+// after it.
+void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window,
+                        const RayMask* changed = nullptr);
 // The pixels (v · width + u, in increasing order) off the lattice where a lattice pixel around
 // them has a ray that goes another way (paths: per pixel, RayPath): along the silhouettes of a
 // part's boxes.

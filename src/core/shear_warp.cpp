@@ -1539,7 +1539,25 @@ bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
     share.forRows(va, vb, [&](int64_t v) {
         const int32_t* stop = stops->data() + v * width_;
         uint64_t* row = rays.bits.data() + v * rays.words;
-        for (int64_t u = ua; u < ub; ++u)
+        int64_t u = ua;
+#if defined(__SSE2__)
+        // Four rays a compare: a row of a shell's projection is hundreds of them, and a change
+        // is many boxes over the same rows.
+        const __m128i before = _mm_set1_epi32(static_cast<int32_t>(first - 1));
+        uint64_t any = 0;
+        for (; u + 4 <= ub; u += 4) {
+            const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
+            const uint64_t bits = static_cast<uint64_t>(
+                _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, before))));
+            const int at = static_cast<int>(u & 63);
+            row[u >> 6] |= bits << at;
+            // Bits past the word go to the next (rows are padded with one).
+            if (at > 60) row[(u >> 6) + 1] |= bits >> (64 - at);
+            any |= bits;
+        }
+        marked |= any != 0;
+#endif
+        for (; u < ub; ++u)
             if (stop[u] >= first) {
                 row[u >> 6] |= uint64_t{1} << (u & 63);
                 marked = true;
