@@ -134,6 +134,44 @@ TEST(RayLattice, fillReproducesAPlaneBetweenLatticePixelsAndLeavesThemAlone) {
     }
 }
 
+TEST(RayLattice, fillOfTheRaysRedoneEqualsAFillOfEverything) {
+    // After a partial render only the pixels around the lattice rays it redid are filled again
+    // (fillBetweenLattice's `changed`): the image must be the whole fill's of the new pixels,
+    // bit for bit, on every lattice, changed rays sparse or in a block, near the borders too.
+    const int w = 53, h = 31;
+    for (const RayLattice lattice :
+         {RayLattice{1, 1, 0}, RayLattice{2, 1, 3}, RayLattice{3, 5, 2}, RayLattice{4, 0, 9}}) {
+        Image before(w, h);
+        for (int v = 0; v < h; ++v)
+            for (int u = 0; u < w; ++u)
+                if (lattice.onColumn(u, w) && lattice.onRow(v, h)) before.at(u, v) = plane(u, v);
+        fillBetweenLattice(before, lattice, {0, 0, w, h});
+        for (const int pattern : {0, 1, 2}) {
+            Image after = before;
+            RayMask changed;
+            changed.reset(w, h);
+            for (int v = 0; v < h; ++v)
+                for (int u = 0; u < w; ++u) {
+                    if (!lattice.onColumn(u, w) || !lattice.onRow(v, h)) continue;
+                    const bool redo = pattern == 0   ? (u * 7 + v * 3) % 11 == 0
+                                      : pattern == 1 ? u >= 20 && u < 34 && v < 12
+                                                     : u == 0 || v == h - 1;
+                    if (!redo) continue;
+                    after.at(u, v) = Rgba{0.3f, 0.1f * static_cast<float>(u % 5), 0.7f, 0.9f};
+                    changed.add(u, u + 1, v, v + 1);
+                }
+            Image whole = after;
+            fillBetweenLattice(whole, lattice, {0, 0, w, h});
+            fillBetweenLattice(after, lattice, {0, 0, w, h}, &changed);
+            for (int v = 0; v < h; ++v)
+                for (int u = 0; u < w; ++u)
+                    ASSERT_EQ(after.at(u, v), whole.at(u, v))
+                        << "shift " << lattice.shift << " pattern " << pattern << " at " << u << ","
+                        << v;
+        }
+    }
+}
+
 TEST(RayLattice, fillDoesNotMixRaysThatGoDifferentWays) {
     // Left of column 20 the rays go around the inner box, right of it through it, and the rows
     // below 5 miss the part: a pixel takes only lattice pixels whose rays go its way, and is
@@ -158,7 +196,7 @@ TEST(RayLattice, fillDoesNotMixRaysThatGoDifferentWays) {
     const std::vector<int32_t> across = pixelsAcrossPaths(lattice, w, h, paths);
     // Only along the borders: the rows of the lattice step around row 5 and column 21.
     EXPECT_LT(across.size(), static_cast<size_t>(4 * (w + h)));
-    refillAcrossPaths(im, lattice, {0, 0, w, h}, paths, across);
+    refillAcrossPaths(im, {0, 0, w, h}, acrossWeights(lattice, w, h, paths, across));
     for (int v = 0; v < h; ++v)
         for (int u = 0; u < w; ++u) {
             const Rgba want = v < 5 ? Rgba{} : u < 21 ? around : through;

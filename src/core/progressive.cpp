@@ -453,7 +453,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                         std::min(fill.x1, in.x1), std::min(fill.y1, in.y1)};
                 if (!(state.acrossFor == lattices[p])) {
                     state.acrossFor = lattices[p];
-                    state.across = pixelsAcrossPaths(lattices[p], w, h, state.paths);
+                    state.across = acrossWeights(lattices[p], w, h, state.paths,
+                                                 pixelsAcrossPaths(lattices[p], w, h, state.paths));
                 }
                 // Bands of rows of each image, shared over the threads: a pixel's fill reads
                 // lattice pixels only, so any split gives the same pixels.
@@ -467,7 +468,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                         std::max(fill.y0, 0) + static_cast<int>(item / images) * kFillRows;
                     const PixelWindow band{fill.x0, y0, fill.x1, std::min(y0 + kFillRows, fill.y1)};
                     fillBetweenLattice(im, lattices[p], band, changedRays);
-                    refillAcrossPaths(im, lattices[p], band, state.paths, state.across);
+                    refillAcrossPaths(im, band, state.across);
                 });
                 filled[p] = fill;
             }

@@ -68,7 +68,7 @@ private:
         std::vector<uint8_t> paths; // per intermediate pixel, where its ray goes (RayPath)
         PixelWindow reach;          // the pixels its rays can meet
         RayLattice acrossFor{-1, 0, 0};
-        std::vector<int32_t> across; // pixelsAcrossPaths for that lattice
+        std::vector<AcrossPixel> across; // pixelsAcrossPaths' pixels and weights for it
     };
     std::vector<Fill> fills_;
     RayMask pathOuter_, pathInner_;

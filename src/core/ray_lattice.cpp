@@ -292,38 +292,57 @@ std::vector<int32_t> pixelsAcrossPaths(const RayLattice& lattice, int width, int
     return out;
 }
 
-void refillAcrossPaths(Image& image, const RayLattice& lattice, const PixelWindow& window,
-                       const std::vector<uint8_t>& paths, const std::vector<int32_t>& pixels) {
+std::vector<AcrossPixel> acrossWeights(const RayLattice& lattice, int width, int height,
+                                       const std::vector<uint8_t>& paths,
+                                       const std::vector<int32_t>& pixels) {
+    std::vector<AcrossPixel> out;
+    out.reserve(pixels.size());
+    for (const int32_t at : pixels) {
+        AcrossPixel p{at, {-1, -1, -1, -1}, {0, 0, 0, 0}};
+        const uint8_t mine = paths[static_cast<size_t>(at)];
+        if (mine != static_cast<uint8_t>(RayPath::Misses)) {
+            const Around n = aroundPixel(lattice, width, height, at % width, at / width);
+            float kept = 0;
+            for (int k = 0; k < 4; ++k) kept += paths[n.at[k]] == mine ? n.weight[k] : 0.0f;
+            for (int k = 0; k < 4; ++k) {
+                // Only from the rays that go the same way (all four where none does).
+                p.from[k] = static_cast<int32_t>(n.at[k]);
+                p.weight[k] =
+                    kept > 0 ? (paths[n.at[k]] == mine ? n.weight[k] / kept : 0.0f) : n.weight[k];
+            }
+        }
+        out.push_back(p);
+    }
+    return out;
+}
+
+void refillAcrossPaths(Image& image, const PixelWindow& window,
+                       const std::vector<AcrossPixel>& pixels) {
     const int w = image.width(), h = image.height();
     Rgba* px = image.pixels().data();
     // The window's rows' stretch of the (sorted) list.
+    auto before = [](const AcrossPixel& p, int32_t at) { return p.at < at; };
     const auto first = std::lower_bound(pixels.begin(), pixels.end(),
-                                        static_cast<int32_t>(std::max(window.y0, 0) * w));
-    const auto last =
-        std::lower_bound(first, pixels.end(), static_cast<int32_t>(std::min(window.y1, h) * w));
+                                        static_cast<int32_t>(std::max(window.y0, 0) * w), before);
+    const auto last = std::lower_bound(first, pixels.end(),
+                                       static_cast<int32_t>(std::min(window.y1, h) * w), before);
     for (auto it = first; it != last; ++it) {
-        const int32_t at = *it;
-        const int u = at % w, v = at / w;
+        const int u = it->at % w;
         if (u < window.x0 || u >= window.x1) continue;
-        const uint8_t mine = paths[static_cast<size_t>(at)];
-        if (mine == static_cast<uint8_t>(RayPath::Misses)) {
-            px[at] = Rgba{};
+        if (it->from[0] < 0) { // its ray misses the part
+            px[it->at] = Rgba{};
             continue;
         }
-        const Around n = aroundPixel(lattice, w, h, u, v);
-        float kept = 0;
-        for (int k = 0; k < 4; ++k) kept += paths[n.at[k]] == mine ? n.weight[k] : 0.0f;
         Rgba r{};
         for (int k = 0; k < 4; ++k) {
-            // Only from the rays that go the same way (all four where none does).
-            const float wk =
-                kept > 0 ? (paths[n.at[k]] == mine ? n.weight[k] / kept : 0.0f) : n.weight[k];
-            r.r += wk * px[n.at[k]].r;
-            r.g += wk * px[n.at[k]].g;
-            r.b += wk * px[n.at[k]].b;
-            r.a += wk * px[n.at[k]].a;
+            const float wk = it->weight[k];
+            const Rgba& c = px[it->from[k]];
+            r.r += wk * c.r;
+            r.g += wk * c.g;
+            r.b += wk * c.b;
+            r.a += wk * c.a;
         }
-        px[at] = r;
+        px[it->at] = r;
     }
 }
 

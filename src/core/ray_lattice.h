@@ -58,10 +58,19 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
 // part's boxes.
 std::vector<int32_t> pixelsAcrossPaths(const RayLattice& lattice, int width, int height,
                                        const std::vector<uint8_t>& paths);
-// After fillBetweenLattice: each of `pixels` inside `window` again, from the lattice pixels
-// around it whose rays go its way (all four where none does), and transparent where its ray
-// misses the part.
-void refillAcrossPaths(Image& image, const RayLattice& lattice, const PixelWindow& window,
-                       const std::vector<uint8_t>& paths, const std::vector<int32_t>& pixels);
+// How each of `pixels` (pixelsAcrossPaths) is refilled: from the lattice pixels around it whose
+// rays go its way (all four where none does), and transparent where its ray misses the part.
+// Made once per lattice: the weights depend on the paths only.
+struct AcrossPixel {
+    int32_t at;      // v · width + u
+    int32_t from[4]; // lattice pixels; from[0] < 0: its ray misses the part
+    float weight[4];
+};
+std::vector<AcrossPixel> acrossWeights(const RayLattice& lattice, int width, int height,
+                                       const std::vector<uint8_t>& paths,
+                                       const std::vector<int32_t>& pixels);
+// After fillBetweenLattice: each of `pixels` inside `window` again, by its weights.
+void refillAcrossPaths(Image& image, const PixelWindow& window,
+                       const std::vector<AcrossPixel>& pixels);
 
 } // namespace fovea
