@@ -982,35 +982,11 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
             const int64_t fi = fI[k], fj = fJ[k];
             const int64_t ua = std::max(u0, O[0].lo - fi), ub = std::min(u1, O[0].hi - fi);
             if (ua >= ub) continue;
-            const int64_t sliceBricks = (k >> LayeredVolume::kBrickShift) * brickRowsJ_;
-            // A slice where no row of the band meets a visible brick (nor the inner box) has no
-            // sample to take: one check a row, not the row's bookkeeping below. Rays through
-            // empty space go through every slice, and a coarse part's lattice rows are few rays
-            // each, so this is most of what such a part's slices cost.
-            if (!inner || k < I[2].lo || k >= I[2].hi) {
-                bool visible = false;
-                for (int r = 0; r < rows && !visible; ++r) {
-                    const int64_t j0 = vb + r * rowStep + fj;
-                    if (j0 < O[1].lo || j0 >= O[1].hi) continue;
-                    const size_t brickRow =
-                        static_cast<size_t>(sliceBricks + (j0 >> LayeredVolume::kBrickShift));
-                    visible = std::max(ua, visibleLo_[brickRow] - kMaskPad - fi) <
-                              std::min(ub, visibleHi_[brickRow] - kMaskPad - fi);
-                }
-                if (!visible) {
-                    for (int r = 0; r < rows; ++r) {
-                        const int64_t j0 = vb + r * rowStep + fj;
-                        if (j0 < O[1].lo || j0 >= O[1].hi) continue;
-                        hitLo[r] = std::min(hitLo[r], ua);
-                        hitHi[r] = std::max(hitHi[r], ub);
-                    }
-                    continue;
-                }
-            }
             const float fracI = fracI_[static_cast<size_t>(k)];
             const float fracJ = fracJ_[static_cast<size_t>(k)];
             const bool nearI = fracI >= 0.5f, nearJ = fracJ >= 0.5f;
             const int64_t sliceCell = (k >> cs) * csK, sliceCellRows = (k >> cs) * cellsJ_;
+            const int64_t sliceBricks = (k >> LayeredVolume::kBrickShift) * brickRowsJ_;
             const int64_t sliceFull = k * fsk;
             fast.fracI = fracI;
             fast.fracJ = fracJ;
