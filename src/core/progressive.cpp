@@ -153,12 +153,6 @@ PixelWindow windowOf(const RayMask& mask) {
     return window;
 }
 
-PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
-    if (a.empty()) return b;
-    if (b.empty()) return a;
-    return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
-}
-
 } // namespace
 
 void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
@@ -502,49 +496,49 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     for (int i = L - 1; i >= 0; --i)
         if (!sameBox(samples_[static_cast<size_t>(i) + 1], samples_[static_cast<size_t>(i)]))
             shown.push_back(static_cast<size_t>(i));
-    // The composition of window `win`'s rows of `share`, pixel by pixel: what composeUnder,
+    // The composition of pixels [ua, ub) of row v, pixel by pixel: what composeUnder,
     // composeOver (composeMax) do image by image, the same operations in the same order.
     constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
-    auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
-        share.forRows(win.y0, win.y1, [&](int64_t row) {
-            const int v = static_cast<int>(row);
+    auto composeSpan = [&](int v, int ua, int ub) {
 #if defined(__SSE2__)
-            if (!mip && shown.size() <= kMaxShown) {
-                // The row's pixels of each image, inside out.
-                std::array<const Rgba*, kMaxShown> fronts, backs;
-                for (size_t n = 0; n < shown.size(); ++n) {
-                    fronts[n] = &front_[shown[n]].at(0, v);
-                    backs[n] = &back_[shown[n]].at(0, v);
-                }
-                const Rgba* inner = &front_[static_cast<size_t>(L)].at(0, v);
-                Rgba* out = &composed_.at(0, v);
-                for (int u = win.x0; u < win.x1; ++u) {
-                    __m128 c = loadPixel(inner[u]);
-                    for (size_t n = 0; n < shown.size(); ++n)
-                        c = overLanes(overLanes(loadPixel(fronts[n][u]), c),
-                                      loadPixel(backs[n][u]));
-                    storePixel(out[u], c);
-                }
-                return;
+        if (!mip && shown.size() <= kMaxShown) {
+            // The row's pixels of each image, inside out.
+            std::array<const Rgba*, kMaxShown> fronts, backs;
+            for (size_t n = 0; n < shown.size(); ++n) {
+                fronts[n] = &front_[shown[n]].at(0, v);
+                backs[n] = &back_[shown[n]].at(0, v);
             }
+            const Rgba* inner = &front_[static_cast<size_t>(L)].at(0, v);
+            Rgba* out = &composed_.at(0, v);
+            for (int u = ua; u < ub; ++u) {
+                __m128 c = loadPixel(inner[u]);
+                for (size_t n = 0; n < shown.size(); ++n)
+                    c = overLanes(overLanes(loadPixel(fronts[n][u]), c), loadPixel(backs[n][u]));
+                storePixel(out[u], c);
+            }
+            return;
+        }
 #endif
-            for (int u = win.x0; u < win.x1; ++u) {
-                Rgba c = front_[static_cast<size_t>(L)].at(u, v);
-                for (const size_t p : shown) {
-                    const Rgba& f = front_[p].at(u, v);
-                    const Rgba& b = back_[p].at(u, v);
-                    if (mip) {
-                        c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
-                             std::max(c.a, f.a)};
-                        c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
-                             std::max(c.a, b.a)};
-                    } else {
-                        c = over(over(f, c), b);
-                    }
+        for (int u = ua; u < ub; ++u) {
+            Rgba c = front_[static_cast<size_t>(L)].at(u, v);
+            for (const size_t p : shown) {
+                const Rgba& f = front_[p].at(u, v);
+                const Rgba& b = back_[p].at(u, v);
+                if (mip) {
+                    c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
+                         std::max(c.a, f.a)};
+                    c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
+                         std::max(c.a, b.a)};
+                } else {
+                    c = over(over(f, c), b);
                 }
-                composed_.at(u, v) = c;
             }
-        });
+            composed_.at(u, v) = c;
+        }
+    };
+    auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
+        share.forRows(win.y0, win.y1,
+                      [&](int64_t v) { composeSpan(static_cast<int>(v), win.x0, win.x1); });
     };
     if (full && threads > 1) {
         // Rows shared over the threads, into the kept image.
@@ -570,17 +564,43 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         sw.warp(composed_, image_);
         return image_;
     }
-    PixelWindow window{w, h, 0, 0};
-    for (size_t p = 0; p < parts; ++p)
-        if (dirty[p])
-            window = unite(window, lattices[p].shift > 0 ? filled[p] : windowOf(masks_[p]));
-    window = {std::max(window.x0, 0), std::max(window.y0, 0), std::min(window.x1, w),
-              std::min(window.y1, h)};
+    // The pixels this update may have changed: each dirty part's rays redone and, around a
+    // coarse part's, the pixels filled from them (all it filled where it was cast afresh). The
+    // rays of a coarse part lie all over the image, so their window is most of it, and only
+    // these pixels are composed again.
+    changedPixels_.reset(w, h);
+    for (size_t p = 0; p < parts; ++p) {
+        if (!dirty[p]) continue;
+        if (lattices[p].shift == 0) {
+            addRays(masks_[p], changedPixels_);
+        } else if (relattice[p]) {
+            const PixelWindow& f = filled[p];
+            changedPixels_.add(f.x0, f.x1, f.y0, f.y1);
+        } else {
+            addAroundRays(masks_[p], (1 << lattices[p].shift) - 1, changedPixels_);
+        }
+    }
+    const PixelWindow window = windowOf(changedPixels_);
     if (window.empty()) return image_;
+    auto composeChanged = [&](const RowShare& share) {
+        share.forRows(window.y0, window.y1, [&](int64_t row) {
+            const uint64_t* bits = changedPixels_.row(static_cast<int>(row));
+            for (int64_t q = window.x0 >> 6; q <= (window.x1 - 1) >> 6; ++q)
+                for (uint64_t m = bits[q]; m;) {
+                    // A run of set bits at a time.
+                    const int lo = __builtin_ctzll(m);
+                    const uint64_t rest = ~(m >> lo);
+                    const int len = rest ? __builtin_ctzll(rest) : 64 - lo;
+                    composeSpan(static_cast<int>(row), static_cast<int>(q * 64 + lo),
+                                static_cast<int>(q * 64 + lo + len));
+                    m &= len + lo >= 64 ? 0 : ~uint64_t{0} << (lo + len);
+                }
+        });
+    };
     if (threads == 1)
-        composeWindow(window, {});
+        composeChanged({});
     else
-        onThreads(threads, [&](int t) { composeWindow(window, RowShare{t, threads}); });
+        onThreads(threads, [&](int t) { composeChanged(RowShare{t, threads}); });
     sw.warp(composed_, image_, &window);
     return image_;
 }

@@ -72,6 +72,7 @@ private:
     };
     std::vector<Fill> fills_;
     RayMask pathOuter_, pathInner_;
+    RayMask changedPixels_; // the intermediate pixels a partial update recomposes
     // Makes fills_[p]'s paths and reach (when a coarse part first fills).
     void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside

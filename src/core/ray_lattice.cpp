@@ -58,6 +58,52 @@ void keepLattice(RayMask& rays, const RayLattice& lattice) {
     rays.any = any;
 }
 
+void addRays(const RayMask& rays, RayMask& pixels) {
+    assert(rays.width == pixels.width && rays.height == pixels.height);
+    if (!rays.any) return;
+    for (size_t i = 0; i < rays.bits.size(); ++i) pixels.bits[i] |= rays.bits[i];
+    pixels.any = true;
+}
+
+void addAroundRays(const RayMask& rays, int reach, RayMask& pixels) {
+    assert(rays.width == pixels.width && rays.height == pixels.height);
+    if (!rays.any) return;
+    const int64_t words = rays.words;
+    // Bits at u >= width stay clear (the last real word is masked).
+    const int64_t full = rays.width >> 6;
+    const uint64_t lastMask = (rays.width & 63) ? (uint64_t{1} << (rays.width & 63)) - 1 : 0;
+    std::vector<uint64_t> wide(static_cast<size_t>(words));
+    for (int v = 0; v < rays.height; ++v) {
+        const uint64_t* in = rays.row(v);
+        bool any = false;
+        for (int64_t q = 0; q < words; ++q) any |= in[q] != 0;
+        if (!any) continue;
+        // Along u: every bit spread over [u - reach, u + reach], one step at a time.
+        for (int64_t q = 0; q < words; ++q) wide[static_cast<size_t>(q)] = in[q];
+        for (int d = 0; d < reach; ++d) {
+            uint64_t before = 0; // the word before, as it was before this step
+            for (int64_t q = 0; q < words; ++q) {
+                const uint64_t cur = wide[static_cast<size_t>(q)];
+                const uint64_t after = q + 1 < words ? wide[static_cast<size_t>(q + 1)] : 0;
+                wide[static_cast<size_t>(q)] =
+                    cur | cur << 1 | before >> 63 | cur >> 1 | after << 63;
+                before = cur;
+            }
+        }
+        if (full < words) {
+            wide[static_cast<size_t>(full)] &= lastMask;
+            for (int64_t q = full + 1; q < words; ++q) wide[static_cast<size_t>(q)] = 0;
+        }
+        // Along v: into rows v - reach .. v + reach.
+        for (int r = std::max(0, v - reach); r <= std::min(rays.height - 1, v + reach); ++r) {
+            uint64_t* out =
+                pixels.bits.data() + static_cast<size_t>(r) * static_cast<size_t>(words);
+            for (int64_t q = 0; q < words; ++q) out[q] |= wide[static_cast<size_t>(q)];
+        }
+        pixels.any = true;
+    }
+}
+
 namespace {
 
 #if !defined(__SSE2__)

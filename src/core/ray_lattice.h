@@ -38,6 +38,12 @@ void setLattice(RayMask& rays, int width, int height, const RayLattice& lattice)
 // Keeps only the lattice rays of `rays` (and updates `any`).
 void keepLattice(RayMask& rays, const RayLattice& lattice);
 
+// Adds the rays of `rays` to `pixels` (the same size).
+void addRays(const RayMask& rays, RayMask& pixels);
+// Adds to `pixels` (the same size) every pixel within `reach` along u and along v of a ray of
+// `rays`: with reach 2^shift - 1, every pixel a fill takes from them.
+void addAroundRays(const RayMask& rays, int reach, RayMask& pixels);
+
 // Per intermediate pixel, where the ray through it goes in one part: not through it at all,
 // through it but not its inner box, or through the inner box too. A part's front image holds
 // different things across that last border (all the part's samples, or those before the inner
