@@ -172,6 +172,44 @@ TEST(RayLattice, fillOfTheRaysRedoneEqualsAFillOfEverything) {
     }
 }
 
+TEST(RayLattice, pixelsAroundRaysAreThoseWithinReachOfOne) {
+    // The pixels a partial update recomposes: every pixel within `reach` of a ray redone along
+    // u and along v, none outside the image (widths at and off a word's end).
+    for (const int w : {70, 128, 129}) {
+        const int h = 37;
+        RayMask rays;
+        rays.reset(w, h);
+        for (int v = 0; v < h; ++v)
+            for (int u = 0; u < w; ++u)
+                if ((u * 13 + v * 7) % 97 == 0 || (v == 20 && u >= 60))
+                    rays.add(u, u + 1, v, v + 1);
+        auto in = [](const RayMask& m, int u, int v) { return (m.row(v)[u >> 6] >> (u & 63)) & 1; };
+        for (const int reach : {0, 1, 3, 15, 40}) {
+            RayMask pixels;
+            pixels.reset(w, h);
+            addAroundRays(rays, reach, pixels);
+            for (int v = 0; v < h; ++v) {
+                for (int u = 0; u < w; ++u) {
+                    bool near = false;
+                    for (int dv = -reach; dv <= reach && !near; ++dv)
+                        for (int du = -reach; du <= reach && !near; ++du) {
+                            const int x = u + du, y = v + dv;
+                            near = x >= 0 && y >= 0 && x < w && y < h && in(rays, x, y);
+                        }
+                    if (reach <= 15) {
+                        ASSERT_EQ(in(pixels, u, v) != 0, near)
+                            << "w " << w << " reach " << reach << " at " << u << "," << v;
+                    } else if (near) {
+                        ASSERT_TRUE(in(pixels, u, v))
+                            << "reach " << reach << " at " << u << "," << v;
+                    }
+                }
+                for (int u = w; u < pixels.words * 64; ++u) ASSERT_FALSE(in(pixels, u, v)) << u;
+            }
+        }
+    }
+}
+
 TEST(RayLattice, fillDoesNotMixRaysThatGoDifferentWays) {
     // Left of column 20 the rays go around the inner box, right of it through it, and the rows
     // below 5 miss the part: a pixel takes only lattice pixels whose rays go its way, and is

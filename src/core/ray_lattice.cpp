@@ -65,10 +65,29 @@ void addRays(const RayMask& rays, RayMask& pixels) {
     pixels.any = true;
 }
 
+// Beyond this reach (lattices of shift 5 and more) addAroundRays adds a window, not each ray's
+// neighbourhood: spreading bit by bit costs a step per pixel of reach.
+constexpr int kMaxSpreadReach = 15;
+
 void addAroundRays(const RayMask& rays, int reach, RayMask& pixels) {
     assert(rays.width == pixels.width && rays.height == pixels.height);
     if (!rays.any) return;
     const int64_t words = rays.words;
+    if (reach > kMaxSpreadReach) {
+        // A part this coarse has few rays: their bounding window, widened (a few more pixels).
+        int u0 = rays.width, u1 = 0, v0 = rays.height, v1 = 0;
+        for (int v = 0; v < rays.height; ++v)
+            for (int64_t q = 0; q < words; ++q)
+                if (const uint64_t m = rays.row(v)[q]) {
+                    u0 = std::min(u0, static_cast<int>(q * 64 + __builtin_ctzll(m)));
+                    u1 = std::max(u1, static_cast<int>(q * 64 + 64 - __builtin_clzll(m)));
+                    v0 = std::min(v0, v);
+                    v1 = v + 1;
+                }
+        pixels.add(int64_t{u0} - reach, int64_t{u1} + reach, int64_t{v0} - reach,
+                   int64_t{v1} + reach);
+        return;
+    }
     // Bits at u >= width stay clear (the last real word is masked).
     const int64_t full = rays.width >> 6;
     const uint64_t lastMask = (rays.width & 63) ? (uint64_t{1} << (rays.width & 63)) - 1 : 0;

@@ -41,7 +41,8 @@ void keepLattice(RayMask& rays, const RayLattice& lattice);
 // Adds the rays of `rays` to `pixels` (the same size).
 void addRays(const RayMask& rays, RayMask& pixels);
 // Adds to `pixels` (the same size) every pixel within `reach` along u and along v of a ray of
-// `rays`: with reach 2^shift - 1, every pixel a fill takes from them.
+// `rays`: with reach 2^shift - 1, every pixel a fill takes from them (beyond a reach of 15, the
+// rays' bounding window widened by it, a superset).
 void addAroundRays(const RayMask& rays, int reach, RayMask& pixels);
 
 // Per intermediate pixel, where the ray through it goes in one part: not through it at all,
