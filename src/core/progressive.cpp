@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cassert>
+#include <cstring>
 #include <tuple>
 
 namespace fovea {
@@ -151,6 +152,48 @@ PixelWindow windowOf(const RayMask& mask) {
         }
     }
     return window;
+}
+
+PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
+    if (a.empty()) return b;
+    if (b.empty()) return a;
+    return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
+}
+
+// The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order.
+void keepRays(const RayMask& mask, const Image& a, const Image* b, std::vector<Rgba>& kept) {
+    kept.clear();
+    for (int v = 0; v < mask.height; ++v)
+        for (int64_t q = 0; q < mask.words; ++q)
+            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
+                const int u = static_cast<int>(q * 64 + __builtin_ctzll(m));
+                kept.push_back(a.at(u, v));
+                if (b) kept.push_back(b->at(u, v));
+            }
+}
+
+// Of the rays keepRays kept, those whose pixel in `a` (in `b`) is not what it was, bit for bit.
+void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std::vector<Rgba>& kept,
+                 RayMask& changedA, RayMask& changedB) {
+    changedA.reset(mask.width, mask.height);
+    changedB.reset(mask.width, mask.height);
+    auto differs = [](const Rgba& x, const Rgba& y) { return std::memcmp(&x, &y, sizeof x) != 0; };
+    size_t i = 0;
+    for (int v = 0; v < mask.height; ++v)
+        for (int64_t q = 0; q < mask.words; ++q)
+            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
+                const int bit = __builtin_ctzll(m);
+                const int u = static_cast<int>(q * 64 + bit);
+                const size_t word = static_cast<size_t>(v * mask.words + q);
+                if (differs(a.at(u, v), kept[i++])) {
+                    changedA.bits[word] |= uint64_t{1} << bit;
+                    changedA.any = true;
+                }
+                if (b && differs(b->at(u, v), kept[i++])) {
+                    changedB.bits[word] |= uint64_t{1} << bit;
+                    changedB.any = true;
+                }
+            }
 }
 
 } // namespace
@@ -374,8 +417,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     }
     stats_ = {};
     stats_.partsTotal = 2 * L + 1;
-    bool frontChanged = false;              // some part's front image has been redone this update
-    std::vector<PixelWindow> filled(parts); // per coarse part redone, the pixels it filled
+    bool frontChanged = false; // some part's front image has been redone this update
+    // The pixels a partial update may change: each dirty part's rays redone and, around a
+    // coarse part's, the pixels filled from them (all it filled where it was cast afresh).
+    changedPixels_.reset(w, h);
     for (int i = 0; i <= L; ++i) {
         const size_t p = static_cast<size_t>(i);
         const Box* inner = i < L ? &samples_[p + 1] : nullptr;
@@ -426,19 +471,29 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     }
                 }
             }
+            // A coarse part redone in part: which of its rays come out other than they were (most
+            // rays through empty space or behind opaque parts do not), for its fill and the
+            // composition to redo only the pixels around those.
+            const bool track = !all_ && !relattice[p] && lattices[p].shift > 0;
+            if (track) keepRays(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_);
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
+            if (track)
+                raysChanged(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_,
+                            frontRaysChanged_, backRaysChanged_);
+            if (!all_ && lattices[p].shift == 0) addRays(masks_[p], changedPixels_);
             if (lattices[p].shift > 0) {
                 // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
                 PixelWindow fill{0, 0, w, h};
-                // After a partial render only the pixels around the rays it redid can change.
-                const RayMask* changedRays = nullptr;
-                if (!all_ && !relattice[p]) {
-                    changedRays = &masks_[p];
-                    const int reach = (1 << lattices[p].shift) - 1;
-                    fill = windowOf(masks_[p]);
-                    fill = {fill.x0 - reach, fill.y0 - reach, fill.x1 + reach, fill.y1 + reach};
+                const int reach = (1 << lattices[p].shift) - 1;
+                if (track) {
+                    fill = unite(windowOf(frontRaysChanged_), windowOf(backRaysChanged_));
+                    fill = fill.empty() ? PixelWindow{}
+                                        : PixelWindow{fill.x0 - reach, fill.y0 - reach,
+                                                      fill.x1 + reach, fill.y1 + reach};
+                    addAroundRays(frontRaysChanged_, reach, changedPixels_);
+                    addAroundRays(backRaysChanged_, reach, changedPixels_);
                 }
                 Fill& state = fills_[p];
                 if (!state.made) markPaths(sw, p);
@@ -457,14 +512,19 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     0, (std::min(fill.y1, h) - std::max(fill.y0, 0) + kFillRows - 1) / kFillRows);
                 const int images = inner ? 2 : 1;
                 parallelFor(int64_t{bands} * images, threads, [&](int64_t item) {
-                    Image& im = item % images == 0 ? front_[p] : back_[p];
+                    const bool isFront = item % images == 0;
+                    Image& im = isFront ? front_[p] : back_[p];
+                    // After a partial render only the pixels around the rays that changed.
+                    const RayMask* changedRays = !track    ? nullptr
+                                                 : isFront ? &frontRaysChanged_
+                                                           : &backRaysChanged_;
                     const int y0 =
                         std::max(fill.y0, 0) + static_cast<int>(item / images) * kFillRows;
                     const PixelWindow band{fill.x0, y0, fill.x1, std::min(y0 + kFillRows, fill.y1)};
                     fillBetweenLattice(im, lattices[p], band, changedRays);
                     refillAcrossPaths(im, band, state.across);
                 });
-                filled[p] = fill;
+                if (!all_ && !track) changedPixels_.add(fill.x0, fill.x1, fill.y0, fill.y1);
             }
         }
         if (occlude && !empty && i < L) {
@@ -564,22 +624,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         sw.warp(composed_, image_);
         return image_;
     }
-    // The pixels this update may have changed: each dirty part's rays redone and, around a
-    // coarse part's, the pixels filled from them (all it filled where it was cast afresh). The
-    // rays of a coarse part lie all over the image, so their window is most of it, and only
-    // these pixels are composed again.
-    changedPixels_.reset(w, h);
-    for (size_t p = 0; p < parts; ++p) {
-        if (!dirty[p]) continue;
-        if (lattices[p].shift == 0) {
-            addRays(masks_[p], changedPixels_);
-        } else if (relattice[p]) {
-            const PixelWindow& f = filled[p];
-            changedPixels_.add(f.x0, f.x1, f.y0, f.y1);
-        } else {
-            addAroundRays(masks_[p], (1 << lattices[p].shift) - 1, changedPixels_);
-        }
-    }
+    // Only the pixels this update may have changed are composed again (a coarse part's rays
+    // lie all over the image, so their window is most of it).
     const PixelWindow window = windowOf(changedPixels_);
     if (window.empty()) return image_;
     auto composeChanged = [&](const RowShare& share) {

@@ -73,6 +73,9 @@ private:
     std::vector<Fill> fills_;
     RayMask pathOuter_, pathInner_;
     RayMask changedPixels_; // the intermediate pixels a partial update recomposes
+    // A coarse part's pixels at its rays before a partial render, and which rays changed.
+    std::vector<Rgba> kept_;
+    RayMask frontRaysChanged_, backRaysChanged_;
     // Makes fills_[p]'s paths and reach (when a coarse part first fills).
     void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside
