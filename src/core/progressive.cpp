@@ -73,6 +73,34 @@ Box intersection(const Box& a, const Box& b) {
 }
 
 // a less b as up to six boxes (they overlap): along each axis, a's slab below b and above it.
+// Boxes that lie side by side along `axis` and match along the other two, merged into one
+// (their union is a box): fewer, larger boxes mark the same rays with less going over the same
+// rows. Along an axis other than the principal one a merged box projects to the union of its
+// parts' rectangles, so it marks exactly the rays they do.
+void mergeAlong(std::vector<Box>& boxes, int axis) {
+    const int b = (axis + 1) % 3, c = (axis + 2) % 3;
+    auto key = [&](const Box& x) {
+        return std::tuple(x.origin[b], x.size[b], x.origin[c], x.size[c], x.origin[axis]);
+    };
+    std::sort(boxes.begin(), boxes.end(),
+              [&](const Box& x, const Box& y) { return key(x) < key(y); });
+    size_t out = 0;
+    for (size_t i = 0; i < boxes.size(); ++i) {
+        if (out > 0) {
+            Box& last = boxes[out - 1];
+            const Box& next = boxes[i];
+            if (last.origin[b] == next.origin[b] && last.size[b] == next.size[b] &&
+                last.origin[c] == next.origin[c] && last.size[c] == next.size[c] &&
+                last.origin[axis] + last.size[axis] == next.origin[axis]) {
+                last.size[axis] += next.size[axis];
+                continue;
+            }
+        }
+        boxes[out++] = boxes[i];
+    }
+    boxes.resize(out);
+}
+
 template <typename F> void eachBoxOfDifference(const Box& a, const Box& b, F&& f) {
     if (!intersects(a, b)) {
         f(a);
@@ -268,6 +296,9 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
         return image_;
     }
     const ShearWarp sw(volume, tf_, view_, options_);
+    // The runs along x stacked along the other axes (but the principal one, see mergeAlong).
+    for (int axis = 1; axis < 3; ++axis)
+        if (axis != sw.principalAxis()) mergeAlong(changed_, axis);
     // Each part's samples (sample boxes, ShearWarp::samplesOf): M_0 all of them, M_{i+1} those
     // of M_i in S_{i+1}, part i is M_i less M_{i+1}. A sample straddling the face of S_{i+1}
     // (reading voxels on both sides) belongs to the part inside it, so a part reads nothing of
