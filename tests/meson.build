@@ -26,6 +26,7 @@ test_suites = {
   'coarse_rays' : 'test_coarse_rays.cpp',
   'shading' : 'test_shading.cpp',
   'node_cache' : 'test_node_cache.cpp',
+  'bricks' : 'test_bricks.cpp',
   'view_culling' : 'test_view_culling.cpp',
   'cli' : 'test_cli.cpp',
 }

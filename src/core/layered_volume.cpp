@@ -9,6 +9,10 @@
 #include <cmath>
 #include <limits>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace fovea {
 
 namespace {
@@ -118,6 +122,7 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
     const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
     brickBins_.assign(bricks, kEmptyBrick);
+    bricksStamp_ = contentStamp_;
 }
 
 LayeredVolume LayeredVolume::fromVolume(const Volume& volume, const Layout& layout) {
@@ -204,200 +209,604 @@ void LayeredVolume::revert(const Tile& tile, std::shared_ptr<const Tile> coarser
 const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
     const std::lock_guard lock(bricksLock_.mutex);
     if (!dirtyCells_.empty()) {
-        // Each brick once, however many of the cells it reads changed.
-        if (++brickStamp_ == 0) {
-            std::fill(brickStamps_.begin(), brickStamps_.end(), 0);
-            brickStamp_ = 1;
+        // The cells before a dirty one (its - neighbours, diagonals too) whose last bricks'
+        // + border it holds, each once with the directions it was reached from.
+        if (cellAfterDirty_.size() != cells_.size()) cellAfterDirty_.assign(cells_.size(), 0);
+        beforeDirty_.clear();
+        for (const int64_t cell : dirtyCells_) {
+            const int64_t c[3] = {cell % cellGrid_[0], cell / cellGrid_[0] % cellGrid_[1],
+                                  cell / (cellGrid_[0] * cellGrid_[1])};
+            for (int e = 1; e < 8; ++e) {
+                const int64_t n[3] = {c[0] - (e & 1), c[1] - (e >> 1 & 1), c[2] - (e >> 2 & 1)};
+                if (n[0] < 0 || n[1] < 0 || n[2] < 0) continue;
+                const size_t ni = cellIndex(n[0], n[1], n[2]);
+                if (cellDirty_[ni]) continue; // done whole anyway
+                if (!cellAfterDirty_[ni]) beforeDirty_.push_back(static_cast<int64_t>(ni));
+                cellAfterDirty_[ni] = static_cast<uint8_t>(cellAfterDirty_[ni] | 1 << e);
+            }
         }
-        if (brickStamps_.size() != brickBins_.size()) brickStamps_.assign(brickBins_.size(), 0);
         // A handful of changed cells is not worth a thread.
         const int shares = dirtyCells_.size() < 8 ? 1 : std::clamp(threads, 1, 64);
-        onThreads(shares, [&](int share) { updateBricks(share, shares); });
+        if (changedBy_.size() < static_cast<size_t>(shares)) {
+            changedBy_.resize(static_cast<size_t>(shares));
+            scratch_.resize(static_cast<size_t>(shares));
+        }
+        onThreads(shares, [&](int share) {
+            changedBy_[static_cast<size_t>(share)].clear();
+            updateBricks(share, shares);
+        });
+        bricksChanged_.clear();
+        for (int share = 0; share < shares; ++share) {
+            const std::vector<uint32_t>& part = changedBy_[static_cast<size_t>(share)];
+            bricksChanged_.insert(bricksChanged_.end(), part.begin(), part.end());
+        }
+        bricksFrom_ = bricksStamp_;
+        bricksStamp_ = contentStamp_;
         for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
         dirtyCells_.clear();
+        for (int64_t c : beforeDirty_) cellAfterDirty_[static_cast<size_t>(c)] = 0;
+        beforeDirty_.clear();
     }
     return brickBins_;
 }
 
+LayeredVolume::BrickUpdate LayeredVolume::lastBrickUpdate() const {
+    const std::lock_guard lock(bricksLock_.mutex);
+    if (!dirtyCells_.empty() || bricksStamp_ != contentStamp_ || bricksFrom_ == 0) return {};
+    return {bricksFrom_, &bricksChanged_};
+}
+
 namespace {
 
-// l, h taken down to the min and up to the max of a box's 8 corners among a tile's values (the
-// offsets already times the strides): a brick of a coarse tile reads at most two values per axis.
-inline void cornersMinMax(const float* v, int64_t x0, int64_t x1, int64_t y0, int64_t y1,
-                          int64_t z0, int64_t z1, float& l, float& h) {
-    const float corners[8] = {v[z0 + y0 + x0], v[z0 + y0 + x1], v[z0 + y1 + x0], v[z0 + y1 + x1],
-                              v[z1 + y0 + x0], v[z1 + y0 + x1], v[z1 + y1 + x0], v[z1 + y1 + x1]};
-    for (const float x : corners) {
-        l = x < l ? x : l;
-        h = x > h ? x : h;
+// The sizes of a grid of positions (g per axis), of the bricks over it (nb per axis) and the
+// positions a brick steps (p: it reads p + 1).
+struct RuntimeShape {
+    int64_t g_[3], p_[3], nb_[3];
+    int64_t g(int a) const { return g_[a]; }
+    int64_t p(int a) const { return p_[a]; }
+    int64_t nb(int a) const { return nb_[a]; }
+};
+
+// Each brick's min and max over its box of a grid (NaN: nothing held), one axis after the
+// other: z over whole planes, then y over rows, then x. (w < l ? w : l keeps l where w is NaN.)
+struct BoxPasses {
+    const float* grid;
+    float *lo1, *hi1; // nb(2) planes of g(1) rows
+    float *lo2, *hi2; // nb(2) · nb(1) rows
+    float *lo, *hi;   // per brick, x fastest
+
+    void run(const RuntimeShape& s) const {
+        constexpr float inf = std::numeric_limits<float>::infinity();
+        const int64_t g0 = s.g(0), plane = s.g(1) * g0;
+        for (int64_t bz = 0; bz < s.nb(2); ++bz) {
+            float* __restrict__ l = lo1 + bz * plane;
+            float* __restrict__ h = hi1 + bz * plane;
+            for (int64_t i = 0; i < plane; ++i) {
+                l[i] = inf;
+                h[i] = -inf;
+            }
+            for (int64_t z = bz * s.p(2); z <= (bz + 1) * s.p(2); ++z) {
+                const float* __restrict__ w = grid + z * plane;
+                for (int64_t i = 0; i < plane; ++i) {
+                    l[i] = w[i] < l[i] ? w[i] : l[i];
+                    h[i] = w[i] > h[i] ? w[i] : h[i];
+                }
+            }
+        }
+        for (int64_t bz = 0; bz < s.nb(2); ++bz)
+            for (int64_t by = 0; by < s.nb(1); ++by) {
+                float* __restrict__ l = lo2 + (bz * s.nb(1) + by) * g0;
+                float* __restrict__ h = hi2 + (bz * s.nb(1) + by) * g0;
+                const float* __restrict__ rl = lo1 + bz * plane + by * s.p(1) * g0;
+                const float* __restrict__ rh = hi1 + bz * plane + by * s.p(1) * g0;
+                for (int64_t x = 0; x < g0; ++x) {
+                    l[x] = rl[x];
+                    h[x] = rh[x];
+                }
+                for (int64_t y = 1; y <= s.p(1); ++y)
+                    for (int64_t x = 0; x < g0; ++x) {
+                        l[x] = rl[y * g0 + x] < l[x] ? rl[y * g0 + x] : l[x];
+                        h[x] = rh[y * g0 + x] > h[x] ? rh[y * g0 + x] : h[x];
+                    }
+            }
+        for (int64_t row = 0; row < s.nb(2) * s.nb(1); ++row)
+            for (int64_t bx = 0; bx < s.nb(0); ++bx) {
+                const float* rl = lo2 + row * g0 + bx * s.p(0);
+                const float* rh = hi2 + row * g0 + bx * s.p(0);
+                float l = rl[0], h = rh[0];
+                for (int64_t x = 1; x <= s.p(0); ++x) {
+                    l = rl[x] < l ? rl[x] : l;
+                    h = rh[x] > h ? rh[x] : h;
+                }
+                lo[row * s.nb(0) + bx] = l;
+                hi[row * s.nb(0) + bx] = h;
+            }
     }
+};
+
+// Four floats: one per brick of a row of a 16-voxel cell (bricks 0 .. 3 along x).
+#if defined(__SSE2__)
+struct F4 {
+    __m128 v;
+    static F4 load(const float* p) { return {_mm_loadu_ps(p)}; }
+    static F4 all(float x) { return {_mm_set1_ps(x)}; }
+    static F4 at(const float* p, int64_t step) { // p[0], p[step], p[2 step], p[3 step]
+        return {_mm_setr_ps(p[0], p[step], p[2 * step], p[3 * step])};
+    }
+    // Lanes 0 and 2 of a, then of b: the even positions of 8 floats.
+    static F4 evens(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(2, 0, 2, 0))}; }
+    static F4 odds(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(3, 1, 3, 1))}; }
+    void store(float* p) const { _mm_storeu_ps(p, v); }
+};
+// w < l ? w : l per lane (minps): l stays where w is NaN.
+inline F4 min4(F4 w, F4 l) {
+    return {_mm_min_ps(w.v, l.v)};
 }
+inline F4 max4(F4 w, F4 h) {
+    return {_mm_max_ps(w.v, h.v)};
+}
+#else
+struct F4 {
+    float v[4];
+    static F4 load(const float* p) { return {{p[0], p[1], p[2], p[3]}}; }
+    static F4 all(float x) { return {{x, x, x, x}}; }
+    static F4 at(const float* p, int64_t step) {
+        return {{p[0], p[step], p[2 * step], p[3 * step]}};
+    }
+    static F4 evens(F4 a, F4 b) { return {{a.v[0], a.v[2], b.v[0], b.v[2]}}; }
+    static F4 odds(F4 a, F4 b) { return {{a.v[1], a.v[3], b.v[1], b.v[3]}}; }
+    void store(float* p) const { std::copy(v, v + 4, p); }
+};
+inline F4 min4(F4 w, F4 l) {
+    for (int i = 0; i < 4; ++i) l.v[i] = w.v[i] < l.v[i] ? w.v[i] : l.v[i];
+    return l;
+}
+inline F4 max4(F4 w, F4 h) {
+    for (int i = 0; i < 4; ++i) h.v[i] = w.v[i] > h.v[i] ? w.v[i] : h.v[i];
+    return h;
+}
+#endif
+
+// ClassifyTable::binOf of 4 bricks' min and max, as first | last << 16, kEmptyBrick where
+// min > max (nothing held).
+inline void bins4(const float* lo, const float* hi, ClassifyTable::Binning b, uint32_t out[4]) {
+#if defined(__SSE2__)
+    const __m128 base = _mm_set1_ps(b.lo), scale = _mm_set1_ps(b.scale), half = _mm_set1_ps(0.5f);
+    const __m128 top = _mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1));
+    const __m128 l = _mm_loadu_ps(lo), h = _mm_loadu_ps(hi);
+    // (v - lo) · scale + 0.5, clamped to [0, kBins - 1], truncated: binOf's steps in order.
+    auto bin = [&](__m128 v) {
+        const __m128 f = _mm_add_ps(_mm_mul_ps(_mm_sub_ps(v, base), scale), half);
+        return _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(f, _mm_setzero_ps()), top));
+    };
+    __m128i bins = _mm_or_si128(bin(l), _mm_slli_epi32(bin(h), 16));
+    const __m128i empty = _mm_castps_si128(_mm_cmpgt_ps(l, h));
+    bins = _mm_or_si128(
+        _mm_andnot_si128(empty, bins),
+        _mm_and_si128(empty, _mm_set1_epi32(static_cast<int>(LayeredVolume::kEmptyBrick))));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), bins);
+#else
+    for (int i = 0; i < 4; ++i)
+        out[i] = lo[i] <= hi[i] ? static_cast<uint32_t>(ClassifyTable::binOf(lo[i], b)) |
+                                      static_cast<uint32_t>(ClassifyTable::binOf(hi[i], b)) << 16
+                                : LayeredVolume::kEmptyBrick;
+#endif
+}
+
+// The box passes for a whole 16-voxel cell (4 bricks per axis), x first: every row of
+// positions (16 / 2^r + 1 of them along x) becomes its 4 bricks' min and max in one F4 each
+// (xRow), and y and z then go four bricks at a time (yz).
+// A row's 4 bricks: brick b reads positions b·p .. (b + 1)·p of w (NaN: nothing held).
+inline void xRow(const float* w, int64_t p, float* l4, float* h4) {
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    F4 l = F4::all(inf), h = F4::all(-inf);
+    if (p == 1) {
+        const F4 a = F4::load(w), b = F4::load(w + 1);
+        l = min4(b, min4(a, l));
+        h = max4(b, max4(a, h));
+    } else if (p == 2) {
+        const F4 lo = F4::load(w), hi = F4::load(w + 4);
+        const F4 a = F4::evens(lo, hi), b = F4::odds(lo, hi);
+        const F4 c = F4::evens(F4::load(w + 2), F4::load(w + 6));
+        l = min4(c, min4(b, min4(a, l)));
+        h = max4(c, max4(b, max4(a, h)));
+    } else {
+        for (int64_t i = 0; i <= p; ++i) {
+            const F4 a = F4::at(w + i, p);
+            l = min4(a, l);
+            h = max4(a, h);
+        }
+    }
+    l.store(l4);
+    h.store(h4);
+}
+
+// xRow of a row whose positions 0 .. 4p - 1 are the run src[0 ..] and position 4p is `after`:
+// for p = 1 and 2 straight from the run, else through `row`.
+inline void xRun(const float* src, float after, int64_t p, float* row, float* l4, float* h4) {
+#if defined(__SSE2__)
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    // (w0, w1, w2, w3) -> (w1, w2, w3, after)
+    auto shiftIn = [after](__m128 w) {
+        const __m128 t = _mm_move_ss(w, _mm_set_ss(after));
+        return _mm_shuffle_ps(t, t, _MM_SHUFFLE(0, 3, 2, 1));
+    };
+    if (p == 1) {
+        const F4 a = F4::load(src), b{shiftIn(a.v)};
+        min4(b, min4(a, F4::all(inf))).store(l4);
+        max4(b, max4(a, F4::all(-inf))).store(h4);
+        return;
+    }
+    if (p == 2) {
+        const F4 lo = F4::load(src), hi = F4::load(src + 4);
+        const F4 a = F4::evens(lo, hi), b = F4::odds(lo, hi), c{shiftIn(a.v)};
+        min4(c, min4(b, min4(a, F4::all(inf)))).store(l4);
+        max4(c, max4(b, max4(a, F4::all(-inf)))).store(h4);
+        return;
+    }
+#endif
+    std::copy(src, src + 4 * p, row);
+    row[4 * p] = after;
+    xRow(row, p, l4, h4);
+}
+
+// Then along y (rows of F4, g1 per plane, p1 a brick) and z (g2 planes, p2 a brick).
+struct CellPasses {
+    int64_t g1, g2, p1, p2;
+    const float *xl, *xh; // per row (z, y): 4 floats
+    float *yl, *yh;       // per (z, by)
+    float *lo, *hi;       // per brick (bz, by, bx), x fastest
+
+    // With p1, p2 known at compile time (1, 2 or 4), the short loops unroll.
+    void yz() const {
+        const auto with = [this](auto q1) {
+            if (p2 == 1) {
+                yz<q1(), 1>();
+            } else if (p2 == 2) {
+                yz<q1(), 2>();
+            } else {
+                yz<q1(), 4>();
+            }
+        };
+        if (p1 == 1) {
+            with([] { return 1; });
+        } else if (p1 == 2) {
+            with([] { return 2; });
+        } else {
+            with([] { return 4; });
+        }
+    }
+    template <int64_t P1, int64_t P2> void yz() const {
+        for (int64_t z = 0; z < (4 * P2 + 1); ++z)
+            for (int64_t by = 0; by < 4; ++by) {
+                const float* rl = xl + 4 * (z * g1 + by * P1);
+                const float* rh = xh + 4 * (z * g1 + by * P1);
+                F4 l = F4::load(rl), h = F4::load(rh);
+                for (int64_t y = 1; y <= P1; ++y) {
+                    l = min4(F4::load(rl + 4 * y), l);
+                    h = max4(F4::load(rh + 4 * y), h);
+                }
+                l.store(yl + 4 * (z * 4 + by));
+                h.store(yh + 4 * (z * 4 + by));
+            }
+        for (int64_t bz = 0; bz < 4; ++bz)
+            for (int64_t by = 0; by < 4; ++by) {
+                const float* rl = yl + 4 * (bz * P2 * 4 + by);
+                const float* rh = yh + 4 * (bz * P2 * 4 + by);
+                F4 l = F4::load(rl), h = F4::load(rh);
+                for (int64_t z = 1; z <= P2; ++z) {
+                    l = min4(F4::load(rl + 16 * z), l);
+                    h = max4(F4::load(rh + 16 * z), h);
+                }
+                l.store(lo + 4 * (bz * 4 + by));
+                h.store(hi + 4 * (bz * 4 + by));
+            }
+    }
+};
 
 } // namespace
 
 void LayeredVolume::updateBricks(int share, int shares) const {
+    std::vector<uint32_t>& changed = changedBy_[static_cast<size_t>(share)];
+    if (cellSide_ < (int64_t{1} << kBrickShift)) {
+        updateBricksByVoxel(share, shares, changed);
+        return;
+    }
+    std::vector<float>& scratch = scratch_[static_cast<size_t>(share)];
+    const int64_t perSlice = cellGrid_[0] * cellGrid_[1];
+    bool all[8];
+    std::fill(all, all + 8, true);
+    for (const int64_t cell : dirtyCells_)
+        if (cell / perSlice % shares == share) updateCellBricks(cell, all, scratch, changed);
+    for (const int64_t cell : beforeDirty_) {
+        if (cell / perSlice % shares != share) continue;
+        // A brick whose last-position axes are `axes` reads the cells + e for e within them.
+        const unsigned after = cellAfterDirty_[static_cast<size_t>(cell)];
+        bool needed[8];
+        for (unsigned axes = 0; axes < 8; ++axes) {
+            needed[axes] = false;
+            for (unsigned e = 1; e < 8; ++e) needed[axes] |= (after >> e & 1) && (e & ~axes) == 0;
+        }
+        updateCellBricks(cell, needed, scratch, changed);
+    }
+}
+
+void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
+                                     std::vector<float>& scratch,
+                                     std::vector<uint32_t>& changed) const {
+    constexpr int bs = kBrickShift;
+    const int64_t c[3] = {cell % cellGrid_[0], cell / cellGrid_[0] % cellGrid_[1],
+                          cell / (cellGrid_[0] * cellGrid_[1])};
+    const Dims& dims = layout_.dims();
+    const int64_t perCell = cellSide_ >> bs; // bricks per cell and axis
+    // The cell's bricks to do (local, inclusive): none past the extent (never read), and only
+    // the last along an axis where every brick needed is the last along it.
+    int64_t b0[3], b1[3];
+    for (int a = 0; a < 3; ++a) {
+        b0[a] = 0;
+        b1[a] = std::min(perCell, ((dims[a] + (1 << bs) - 1) >> bs) - c[a] * perCell) - 1;
+        bool lastOnly = true;
+        for (unsigned axes = 0; axes < 8; ++axes) lastOnly &= (axes >> a & 1) || !needed[axes];
+        if (lastOnly) b0[a] = perCell - 1;
+        if (b0[a] > b1[a]) return;
+    }
+    // The cells read: this one and those after it (+ x, + y, + z, diagonals), delta bits x, y, z.
+    const Tile* tiles[8];
+    for (int d = 0; d < 8; ++d) {
+        const int64_t n[3] = {c[0] + (d & 1), c[1] + (d >> 1 & 1), c[2] + (d >> 2 & 1)};
+        tiles[d] = n[0] < cellGrid_[0] && n[1] < cellGrid_[1] && n[2] < cellGrid_[2]
+                       ? cellTile(n[0], n[1], n[2])
+                       : nullptr;
+    }
+    // Per axis, a grid of positions 2^r voxels apart, r the coarsest that still tells apart
+    // every value of the cells spanning the axis here (the cells after along it give one plane,
+    // at any resolution), at most a brick: positions 0 .. m - 1 are the cell's, m the next
+    // cell's first voxel, and brick b reads positions b·p .. (b + 1)·p.
+    int r[3], p[3];
+    for (int a = 0; a < 3; ++a) {
+        r[a] = bs;
+        for (int d = 0; d < 8; ++d)
+            if (!(d >> a & 1) && tiles[d]) r[a] = std::min(r[a], tiles[d]->shift);
+        p[a] = 1 << (bs - r[a]);
+    }
+    // The common case, 16-voxel cells (k = 8), goes four bricks at a time (CellPasses) over a
+    // grid of the whole cell, even where only its last bricks are needed or the extent cuts it
+    // (the positions past it hold NaN).
+    const bool fixed = cellSide_ == 16;
+    int64_t gb[3], m[3], first[3], last[3], valid[3], g[3], nb[3]; // gb: the grid's first brick
+    bool holes = false; // some position holds nothing or lies past the extent
+    for (int a = 0; a < 3; ++a) {
+        m[a] = cellSide_ >> r[a];
+        gb[a] = fixed ? 0 : b0[a];
+        nb[a] = fixed ? perCell : b1[a] - b0[a] + 1;
+        first[a] = gb[a] * p[a];
+        last[a] = (gb[a] + nb[a]) * p[a];
+        g[a] = last[a] - first[a] + 1;
+        const int64_t base = c[a] * cellSide_;
+        valid[a] = std::min(last[a] + 1, (dims[a] - base + (int64_t{1} << r[a]) - 1) >> r[a]);
+        holes |= valid[a] <= last[a];
+    }
+    for (int d = 0; d < 8; ++d) {
+        bool reads = true; // the grid reaches this cell
+        for (int a = 0; a < 3; ++a) reads &= !(d >> a & 1) || (last[a] == m[a] && m[a] < valid[a]);
+        holes |= reads && !tiles[d];
+    }
+    const int64_t bricks = nb[0] * nb[1] * nb[2];
+    constexpr int64_t kMaxCellSide = 128; // 2k, k at most 64
+    assert(cellSide_ <= kMaxCellSide);
+    // Per cell read and axis, the offsets into its tile of the positions it holds ([from, to)).
+    int64_t from[8][3], to[8][3];
+    for (int d = 0; d < 8; ++d)
+        for (int a = 0; a < 3; ++a) {
+            const bool after = d >> a & 1;
+            from[d][a] = after ? m[a] : first[a];
+            to[d][a] = after ? (last[a] == m[a] ? std::min(valid[a], m[a] + 1) : m[a])
+                             : std::min(valid[a], std::min(last[a] + 1, m[a]));
+        }
+    auto offsets = [&](const Tile& t, int d, int a, int64_t* out) {
+        const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
+        const int64_t off = c[a] * cellSide_ - t.origin[a];
+        if (t.shift == r[a]) { // one value a position (origins are multiples of 2^shift)
+            const int64_t at0 = (off >> t.shift) * stride;
+            for (int64_t i = from[d][a]; i < to[d][a]; ++i) out[i] = at0 + i * stride;
+        } else {
+            for (int64_t i = from[d][a]; i < to[d][a]; ++i)
+                out[i] = ((off + (i << r[a])) >> t.shift) * stride;
+        }
+    };
+    float* lo;
+    float* hi;
+    if (fixed) {
+        // Row by row: the cell's part of a row read from its tile and the next cell's first
+        // value beside it (NaN where nothing is held) make the row's 4 bricks (xRun, xRow); no
+        // grid of the whole cell. Rows go by the cells they read (before or at m along y, z).
+        const int64_t sizeX = 4 * g[1] * g[2], sizeY = 4 * 4 * g[2];
+        scratch.resize(static_cast<size_t>(2 * sizeX + 2 * sizeY + 2 * bricks));
+        float* xl = scratch.data();
+        float* xh = xl + sizeX;
+        float* yl = xh + sizeX;
+        float* yh = yl + sizeY;
+        lo = yh + sizeY;
+        hi = lo + bricks;
+        constexpr float inf = std::numeric_limits<float>::infinity();
+        constexpr float nan = std::numeric_limits<float>::quiet_NaN();
+        if (holes) { // rows not reached below read nothing
+            std::fill(xl, xl + sizeX, inf);
+            std::fill(xh, xh + sizeX, -inf);
+        }
+        const int64_t ownTo = std::min(valid[0], m[0]); // the cell's positions along x
+        const bool nextX = m[0] < valid[0];             // the next cell's first one counts
+        // Per axis, a tile's offsets of the grid's positions [from, to) along it.
+        auto axisOffsets = [&](const Tile& t, int a, int64_t i0, int64_t i1, int64_t* out) {
+            // In locals: out could alias them.
+            const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
+            const int64_t off = c[a] * cellSide_ - t.origin[a];
+            const int ra = r[a], shift = t.shift;
+            for (int64_t i = i0; i < i1; ++i) out[i] = ((off + (i << ra)) >> shift) * stride;
+        };
+        alignas(16) float row[kMaxCellSide + 8] = {}; // xRow reads up to 7 floats past m
+        for (int dz = 0; dz <= 4; dz += 4) {
+            const int64_t z0 = dz ? m[2] : 0, z1 = std::min(valid[2], dz ? m[2] + 1 : m[2]);
+            for (int dy = 0; dy <= 2; dy += 2) {
+                const int64_t y0 = dy ? m[1] : 0, y1 = std::min(valid[1], dy ? m[1] + 1 : m[1]);
+                const Tile* own = tiles[dz | dy];
+                const Tile* next = nextX ? tiles[dz | dy | 1] : nullptr;
+                if (y0 >= y1 || z0 >= z1 || (!own && !next)) continue;
+                // Along x the cell's tile is a run of values where it is at the grid's
+                // resolution (and the extent does not cut the row), else read value by value.
+                const bool run = own && own->shift == r[0] && ownTo == m[0];
+                int64_t ox[kMaxCellSide + 1], oy[kMaxCellSide + 1], oz[kMaxCellSide + 1];
+                int64_t ny[kMaxCellSide + 1], nz[kMaxCellSide + 1], nx = 0;
+                const float* ownValues = own ? own->values.data() : nullptr;
+                const float* nextValues = next ? next->values.data() : nullptr;
+                if (own) {
+                    axisOffsets(*own, 0, 0, run ? 1 : ownTo, ox);
+                    axisOffsets(*own, 1, y0, y1, oy);
+                    axisOffsets(*own, 2, z0, z1, oz);
+                    if (run) ownValues += ox[0];
+                }
+                if (next) {
+                    axisOffsets(*next, 0, m[0], m[0] + 1, ox);
+                    nx = ox[m[0]];
+                    axisOffsets(*next, 1, y0, y1, ny);
+                    axisOffsets(*next, 2, z0, z1, nz);
+                }
+                for (int64_t z = z0; z < z1; ++z)
+                    for (int64_t y = y0; y < y1; ++y) {
+                        float* l4 = xl + 4 * (z * g[1] + y);
+                        float* h4 = xh + 4 * (z * g[1] + y);
+                        const float after = next ? nextValues[nx + ny[y] + nz[z]] : nan;
+                        if (run) {
+                            xRun(ownValues + oy[y] + oz[z], after, p[0], row, l4, h4);
+                            continue;
+                        }
+                        if (own) {
+                            const float* src = ownValues + oy[y] + oz[z];
+                            for (int64_t x = 0; x < ownTo; ++x) row[x] = src[ox[x]];
+                            std::fill(row + ownTo, row + m[0], nan);
+                        } else {
+                            std::fill(row, row + m[0], nan);
+                        }
+                        row[m[0]] = after;
+                        xRow(row, p[0], l4, h4);
+                    }
+            }
+        }
+        CellPasses{g[1], g[2], p[1], p[2], xl, xh, yl, yh, lo, hi}.yz();
+    } else {
+        const int64_t gridSize = g[0] * g[1] * g[2];
+        const int64_t size1 = nb[2] * g[1] * g[0], size2 = nb[2] * nb[1] * g[0];
+        scratch.resize(static_cast<size_t>(gridSize + 2 * size1 + 2 * size2 + 2 * bricks));
+        float* grid = scratch.data();
+        float* lo1 = grid + gridSize;
+        float* hi1 = lo1 + size1;
+        float* lo2 = hi1 + size1;
+        float* hi2 = lo2 + size2;
+        lo = hi2 + size2;
+        hi = lo + bricks;
+        // NaN where nothing is held (or past the extent): the min and max pass over it.
+        if (holes) std::fill(grid, grid + gridSize, std::numeric_limits<float>::quiet_NaN());
+        int64_t index[3][kMaxCellSide + 1];
+        for (int d = 0; d < 8; ++d) {
+            const Tile* t = tiles[d];
+            bool empty = !t;
+            for (int a = 0; a < 3; ++a) empty |= from[d][a] >= to[d][a];
+            if (empty) continue;
+            for (int a = 0; a < 3; ++a) offsets(*t, d, a, index[a]);
+            const float* v = t->values.data();
+            for (int64_t z = from[d][2]; z < to[d][2]; ++z)
+                for (int64_t y = from[d][1]; y < to[d][1]; ++y) {
+                    const float* src = v + index[2][z] + index[1][y];
+                    float* dst = grid + ((z - first[2]) * g[1] + (y - first[1])) * g[0] - first[0];
+                    for (int64_t x = from[d][0]; x < to[d][0]; ++x) dst[x] = src[index[0][x]];
+                }
+        }
+        BoxPasses{grid, lo1, hi1, lo2, hi2, lo, hi}.run(
+            RuntimeShape{{g[0], g[1], g[2]}, {p[0], p[1], p[2]}, {nb[0], nb[1], nb[2]}});
+    }
+    const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
+    for (int64_t bz = b0[2] - gb[2]; bz < nb[2]; ++bz) {
+        const int64_t lz = gb[2] + bz;
+        if (lz > b1[2]) break;
+        for (int64_t by = b0[1] - gb[1]; by < nb[1]; ++by) {
+            const int64_t ly = gb[1] + by;
+            if (ly > b1[1]) break;
+            const unsigned axesYZ = (ly == perCell - 1 ? 2u : 0u) | (lz == perCell - 1 ? 4u : 0u);
+            const size_t row = static_cast<size_t>(
+                ((c[2] * perCell + lz) * brickGrid_[1] + c[1] * perCell + ly) * brickGrid_[0] +
+                c[0] * perCell);
+            const int64_t at = (bz * nb[1] + by) * nb[0];
+            if (fixed && b0[0] == 0 && b1[0] == 3 && needed[axesYZ] && needed[axesYZ | 1]) {
+                // The row's 4 bricks at once; most often none changed.
+                uint32_t bins[4];
+                bins4(lo + at, hi + at, binning, bins);
+                uint32_t* old = brickBins_.data() + row;
+                if (std::equal(bins, bins + 4, old)) continue;
+                for (int bx = 0; bx < 4; ++bx)
+                    if (old[bx] != bins[bx]) {
+                        old[bx] = bins[bx];
+                        changed.push_back(static_cast<uint32_t>(row + static_cast<size_t>(bx)));
+                    }
+                continue;
+            }
+            for (int64_t bx = b0[0] - gb[0]; bx < nb[0]; ++bx) {
+                const int64_t lx = gb[0] + bx;
+                if (lx > b1[0]) break;
+                if (!needed[axesYZ | (lx == perCell - 1 ? 1u : 0u)]) continue;
+                const float l = lo[at + bx], h = hi[at + bx];
+                const uint32_t bins =
+                    l <= h ? static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
+                                 static_cast<uint32_t>(ClassifyTable::binOf(h, binning)) << 16
+                           : kEmptyBrick;
+                const size_t idx = row + static_cast<size_t>(lx);
+                if (brickBins_[idx] == bins) continue;
+                brickBins_[idx] = bins;
+                changed.push_back(static_cast<uint32_t>(idx));
+            }
+        }
+    }
+}
+
+void LayeredVolume::updateBricksByVoxel(int share, int shares,
+                                        std::vector<uint32_t>& changed) const {
     constexpr int64_t side = int64_t{1} << kBrickShift;
     const Dims& dims = layout_.dims();
-    const int perCell = cellShift_ - kBrickShift; // bricks per cell: 2^perCell per axis
-    Dims bEnd{};
-    for (int a = 0; a < 3; ++a)
-        bEnd[a] = std::min(brickGrid_[a], (dims[a] + side - 1) >> kBrickShift);
-    // The first of this share's slices at or after z.
-    auto firstOfShare = [&](int64_t z) { return z + ((share - z) % shares + shares) % shares; };
-    constexpr float inf = std::numeric_limits<float>::infinity();
     const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
-    for (int64_t cell : dirtyCells_) {
+    for (const int64_t cell : dirtyCells_) {
         const int64_t c[3] = {cell % cellGrid_[0], cell / cellGrid_[0] % cellGrid_[1],
                               cell / (cellGrid_[0] * cellGrid_[1])};
-        // The bricks over the cell, and the ones just before it, whose + border the cell holds.
+        // The bricks whose reads [4b, 4b + 4] meet the cell's voxels.
         int64_t b0[3], b1[3];
-        bool none = false;
         for (int a = 0; a < 3; ++a) {
-            b0[a] = std::max<int64_t>(0, (c[a] << perCell) - 1);
-            b1[a] = std::min(bEnd[a], (c[a] + 1) << perCell);
-            none |= b0[a] >= b1[a];
+            b0[a] = std::max<int64_t>(0, (c[a] * cellSide_ - 1) >> kBrickShift);
+            b1[a] = std::min(std::min(brickGrid_[a], (dims[a] + side - 1) >> kBrickShift),
+                             (((c[a] + 1) * cellSide_ - 1) >> kBrickShift) + 1);
         }
-        if (none) continue;
-        // The cell's own bricks, where, for the last brick along an axis, its tile holds the
-        // next cell along it too: every such brick reads one box of that tile, found from
-        // tables per axis (the loop below, without its per-brick lookups: the same bins); where
-        // the tile is coarse (a coarse voxel spans a brick or more) at most two values per
-        // axis. The others are left to the loop below.
-        const Tile* whole = cellTile(c[0], c[1], c[2]);
-        bool alongToo[3] = {false, false, false}; // the next cell along the axis holds it too
-        for (int a = 0; a < 3 && whole; ++a) {
-            int64_t n[3] = {c[0], c[1], c[2]};
-            ++n[a];
-            alongToo[a] = n[a] >= cellGrid_[a] || cellTile(n[0], n[1], n[2]) == whole;
-        }
-        for (int d = 3; d < 8 && whole; ++d) { // the cells diagonally after, where both hold it
-            const int64_t n[3] = {c[0] + (d & 1), c[1] + (d >> 1 & 1), c[2] + (d >> 2 & 1)};
-            bool needed = true;
-            for (int a = 0; a < 3; ++a) needed &= !(d >> a & 1) || alongToo[a];
-            if (needed && n[0] < cellGrid_[0] && n[1] < cellGrid_[1] && n[2] < cellGrid_[2] &&
-                cellTile(n[0], n[1], n[2]) != whole)
-                whole = nullptr;
-        }
-        if (whole) {
-            constexpr int64_t kMax = 64; // bricks per cell and axis, at most
-            int64_t own0[3], own1[3], first[3][kMax], last[3][kMax];
-            const int64_t stride[3] = {1, whole->side, whole->side * whole->side};
-            bool fits = true;
-            for (int a = 0; a < 3; ++a) {
-                own0[a] = c[a] << perCell;
-                own1[a] = alongToo[a] ? b1[a] : std::min(b1[a], ((c[a] + 1) << perCell) - 1);
-                fits &= own1[a] - own0[a] <= kMax;
-                for (int64_t b = own0[a]; b < own1[a] && fits; ++b) {
-                    const int64_t lo = b * side, hi = std::min((b + 1) * side, dims[a] - 1);
-                    first[a][b - own0[a]] = ((lo - whole->origin[a]) >> whole->shift) * stride[a];
-                    last[a][b - own0[a]] = ((hi - whole->origin[a]) >> whole->shift) * stride[a];
-                }
-            }
-            const float* v = whole->values.data();
-            const bool coarse = whole->shift >= kBrickShift;
-            for (int64_t bz = firstOfShare(own0[2]); bz < own1[2] && fits; bz += shares)
-                for (int64_t by = own0[1]; by < own1[1]; ++by)
-                    for (int64_t bx = own0[0]; bx < own1[0]; ++bx) {
-                        const size_t idx =
-                            static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
-                        if (brickStamps_[idx] == brickStamp_) continue;
-                        brickStamps_[idx] = brickStamp_;
-                        const int64_t x0 = first[0][bx - own0[0]], x1 = last[0][bx - own0[0]];
-                        const int64_t y0 = first[1][by - own0[1]], y1 = last[1][by - own0[1]];
-                        const int64_t z0 = first[2][bz - own0[2]], z1 = last[2][bz - own0[2]];
-                        float l = inf, h = -inf;
-                        if (coarse) {
-                            cornersMinMax(v, x0, x1, y0, y1, z0, z1, l, h);
-                        } else {
-                            for (int64_t z = z0; z <= z1; z += stride[2])
-                                for (int64_t y = y0; y <= y1; y += stride[1])
-                                    for (int64_t x = x0; x <= x1; ++x) {
-                                        const float w = v[z + y + x];
-                                        l = w < l ? w : l;
-                                        h = w > h ? w : h;
-                                    }
-                        }
-                        brickBins_[idx] = static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
-                                          static_cast<uint32_t>(ClassifyTable::binOf(h, binning))
-                                              << 16;
-                    }
-        }
-        for (int64_t bz = firstOfShare(b0[2]); bz < b1[2]; bz += shares)
+        for (int64_t bz = b0[2]; bz < b1[2]; ++bz) {
+            if (bz % shares != share) continue; // a brick spans cells: shared by brick slice
             for (int64_t by = b0[1]; by < b1[1]; ++by)
                 for (int64_t bx = b0[0]; bx < b1[0]; ++bx) {
-                    const size_t idx =
-                        static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
-                    if (brickStamps_[idx] == brickStamp_) continue;
-                    brickStamps_[idx] = brickStamp_;
-                    // The voxels a sample in this brick reads: the brick and one more on + sides.
-                    const int64_t bc[3] = {bx, by, bz};
-                    int64_t lo[3], hi[3]; // inclusive
-                    int64_t clo[3], chi[3];
-                    for (int a = 0; a < 3; ++a) {
-                        lo[a] = bc[a] * side;
-                        hi[a] = std::min((bc[a] + 1) * side, dims[a] - 1);
-                        clo[a] = lo[a] >> cellShift_;
-                        chi[a] = hi[a] >> cellShift_;
-                    }
-                    float l = inf, h = -inf;
-                    // Each tile is read at its own resolution: a coarse tile gives a brick one
-                    // or two values, not 125. Where every cell read holds the same tile (inside
-                    // a cell, or inside a coarse tile spanning several) it is one box of it.
-                    const Tile* t0 = cellTile(clo[0], clo[1], clo[2]);
-                    bool oneTile = true;
-                    for (int64_t cz = clo[2]; cz <= chi[2] && oneTile; ++cz)
-                        for (int64_t cy = clo[1]; cy <= chi[1] && oneTile; ++cy)
-                            for (int64_t cx = clo[0]; cx <= chi[0] && oneTile; ++cx)
-                                oneTile = cellTile(cx, cy, cz) == t0;
-                    auto scan = [&](const Tile& t, const int64_t r0[3], const int64_t r1[3]) {
-                        int64_t t0i[3], t1i[3];
-                        for (int a = 0; a < 3; ++a) {
-                            t0i[a] = (r0[a] - t.origin[a]) >> t.shift;
-                            t1i[a] = (r1[a] - t.origin[a]) >> t.shift;
-                        }
-                        const int64_t n = t.side;
-                        if (t1i[0] - t0i[0] <= 1 && t1i[1] - t0i[1] <= 1 && t1i[2] - t0i[2] <= 1) {
-                            // A coarse tile gives a brick at most 2 values per axis: the 8
-                            // corners (some maybe the same), without the loops.
-                            const float* v = t.values.data();
-                            const int64_t x0 = t0i[0], x1 = t1i[0];
-                            const int64_t y0 = t0i[1] * n, y1 = t1i[1] * n;
-                            const int64_t z0 = t0i[2] * n * n, z1 = t1i[2] * n * n;
-                            cornersMinMax(v, x0, x1, y0, y1, z0, z1, l, h);
-                            return;
-                        }
-                        for (int64_t z = t0i[2]; z <= t1i[2]; ++z)
-                            for (int64_t y = t0i[1]; y <= t1i[1]; ++y) {
-                                const float* row = t.values.data() + (z * n + y) * n;
-                                for (int64_t x = t0i[0]; x <= t1i[0]; ++x) {
-                                    l = row[x] < l ? row[x] : l;
-                                    h = row[x] > h ? row[x] : h;
-                                }
+                    float l = std::numeric_limits<float>::infinity(), h = -l;
+                    for (int64_t z = bz * side; z <= std::min(bz * side + side, dims[2] - 1); ++z)
+                        for (int64_t y = by * side; y <= std::min(by * side + side, dims[1] - 1);
+                             ++y)
+                            for (int64_t x = bx * side;
+                                 x <= std::min(bx * side + side, dims[0] - 1); ++x) {
+                                const float w = value(x, y, z);
+                                l = w < l ? w : l;
+                                h = w > h ? w : h;
                             }
-                    };
-                    if (oneTile) {
-                        if (t0) scan(*t0, lo, hi);
-                    } else {
-                        for (int64_t cz = clo[2]; cz <= chi[2]; ++cz)
-                            for (int64_t cy = clo[1]; cy <= chi[1]; ++cy)
-                                for (int64_t cx = clo[0]; cx <= chi[0]; ++cx) {
-                                    const Tile* t = cellTile(cx, cy, cz);
-                                    if (!t) continue; // not held: samples reading it are skipped
-                                    const int64_t cc[3] = {cx, cy, cz};
-                                    int64_t r0[3], r1[3];
-                                    for (int a = 0; a < 3; ++a) {
-                                        r0[a] = std::max(lo[a], cc[a] << cellShift_);
-                                        r1[a] =
-                                            std::min(hi[a], (cc[a] << cellShift_) + cellSide_ - 1);
-                                    }
-                                    scan(*t, r0, r1);
-                                }
-                    }
-                    brickBins_[idx] =
+                    const uint32_t bins =
                         l <= h ? static_cast<uint32_t>(ClassifyTable::binOf(l, binning)) |
                                      static_cast<uint32_t>(ClassifyTable::binOf(h, binning)) << 16
                                : kEmptyBrick;
+                    const size_t idx =
+                        static_cast<size_t>((bz * brickGrid_[1] + by) * brickGrid_[0] + bx);
+                    if (brickBins_[idx] == bins) continue;
+                    brickBins_[idx] = bins;
+                    changed.push_back(static_cast<uint32_t>(idx));
                 }
+        }
     }
 }
 
@@ -408,6 +817,9 @@ void LayeredVolume::clear() {
     std::fill(brickBins_.begin(), brickBins_.end(), kEmptyBrick);
     for (int64_t c : dirtyCells_) cellDirty_[static_cast<size_t>(c)] = 0;
     dirtyCells_.clear();
+    bricksStamp_ = contentStamp_;
+    bricksFrom_ = 0; // not an update of the bins before
+    bricksChanged_.clear();
 }
 
 float LayeredVolume::value(int64_t x, int64_t y, int64_t z) const {

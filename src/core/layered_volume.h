@@ -78,9 +78,21 @@ public:
     const Dims& brickGrid() const { return brickGrid_; }
     // Brought up to date here, not at place(): a store's load places every layer over the
     // whole volume in turn, and only the last one's bricks are ever read. Safe to call from
-    // renders in parallel (not while tiles are being placed). The bricks to redo are shared
-    // over `threads` threads (by brick slice along z: each brick's bins are one thread's).
+    // renders in parallel (not while tiles are being placed). The bricks to redo (those of the
+    // cells placed since, and the last ones before them, whose + border those hold) are shared
+    // over `threads` threads by cell slice along z: each brick's bins are its cell's, one
+    // thread's. Each cell's bricks come from its tile and the 7 tiles after it, each read at
+    // its own resolution, not voxel by voxel.
     const std::vector<uint32_t>& brickBins(int threads = 1) const;
+    // What the last update of brickBins() changed, for caches of things made from the bins
+    // (ShearWarp's visibility masks) to update rather than redo: the bricks whose bins it changed,
+    // as it took them from the content stamped `from` to the present content. Empty (from 0)
+    // unless brickBins() is up to date and the last update is known (not after clear()).
+    struct BrickUpdate {
+        uint64_t from = 0;
+        const std::vector<uint32_t>* changed = nullptr; // brick indices, x fastest
+    };
+    BrickUpdate lastBrickUpdate() const;
 
     // Holds `tile` where it is finer than what each cell of its footprint holds now.
     void place(std::shared_ptr<const Tile> tile);
@@ -122,9 +134,17 @@ private:
     // Walks the cells of `footprint`'s region; where replace(cell) changed the cell's tile it
     // bumps the cell's generation and marks its bricks for recomputation.
     template <typename Replace> void replaceCells(const Tile& footprint, const Replace& replace);
-    // Recomputes the bricks whose reads fall in the cells placed since the last time, of the
-    // brick slices z = share, share + shares, ...
+    // Recomputes the bricks whose reads fall in the cells placed since the last time, those of
+    // the cells (each brick lies in one) of the cell slices z = share, share + shares, ...
     void updateBricks(int share, int shares) const;
+    // The bricks of cell `cell` whose local position (0 .. cellSide / 4 - 1 per axis) has the
+    // axes where it is the cell's last set as in `axes` (bits x, y, z) for some `axes` with
+    // needed[axes]; their bins from the cell's tile and those of the 7 cells after it, each read
+    // at its own resolution. Changed bins go to `changed`.
+    void updateCellBricks(int64_t cell, const bool needed[8], std::vector<float>& scratch,
+                          std::vector<uint32_t>& changed) const;
+    // The same for cells smaller than a brick (k = 2 without detail levels), voxel by voxel.
+    void updateBricksByVoxel(int share, int shares, std::vector<uint32_t>& changed) const;
 
     Layout layout_;
     VolumeInfo info_;
@@ -140,8 +160,15 @@ private:
     // bounding box: a shell's worth of changes around a fovea is not the volume.
     mutable std::vector<uint8_t> cellDirty_;
     mutable std::vector<int64_t> dirtyCells_;
-    mutable std::vector<uint32_t> brickStamps_; // per brick, the update that last redid it
-    mutable uint32_t brickStamp_ = 0;
+    // During an update, per cell: bit e (1 .. 7) set where the cell + e (e's bits x, y, z) is
+    // dirty; the cells not dirty themselves with some bit set, whose last bricks read them.
+    mutable std::vector<uint8_t> cellAfterDirty_;
+    mutable std::vector<int64_t> beforeDirty_;
+    mutable uint64_t bricksStamp_ = 0;            // the content the bins are for
+    mutable uint64_t bricksFrom_ = 0;             // ... and were for before the last update
+    mutable std::vector<uint32_t> bricksChanged_; // by the last update
+    mutable std::vector<std::vector<uint32_t>> changedBy_; // per share, during an update
+    mutable std::vector<std::vector<float>> scratch_;      // per share
     struct Lock { // a mutex that copies and moves as a fresh one
         std::mutex mutex;
         Lock() = default;

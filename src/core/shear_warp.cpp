@@ -348,7 +348,6 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
     visibleLo_ = takeBuffer<int64_t>();
     visibleHi_ = takeBuffer<int64_t>();
     if (!lastVisible(key, visible_, visibleLo_, visibleHi_)) {
-        visible_.assign(brickRows * static_cast<size_t>(maskWords_), 0);
         int64_t bEnd[3], bitStride[3];
         for (int a = 0; a < 3; ++a) bEnd[a] = std::min(bg[a], (dims[a] + (1 << bs) - 1) >> bs);
         bitStride[axis_[0]] = int64_t{1} << bs;
@@ -356,33 +355,12 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
         bitStride[axis_[2]] = brickRowsJ_ * maskWords_ * 64;
         const bool skip = options.skipEmpty;
         const std::vector<uint32_t>& brickBins = volume.brickBins(options.threads);
-        // The bricks of row (bz, by), along x.
-        auto brickLine = [&](int64_t bz, int64_t by) {
-            const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
-            const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
-            // Bits gather in a register while the bricks fill one word (i along x).
-            int64_t word = -1;
-            uint64_t bits = 0;
-            for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
-                const uint32_t bins = brickBins[b0 + static_cast<size_t>(bx)];
-                const int first = static_cast<int>(bins & 0xffff),
-                          last = static_cast<int>(bins >> 16);
-                // Without branches: which bricks show follows the data, not a pattern.
-                const bool shows =
-                    first <= last && (!skip || !tableRef_->transparentBins(first, last));
-                const int64_t bit = bit0 + bx * bitStride[0];
-                if (bit >> 6 != word) {
-                    if (bits) visible_[static_cast<size_t>(word)] |= bits;
-                    word = bit >> 6;
-                    bits = 0;
-                }
-                bits |= uint64_t{shows ? 0xfu : 0u} << (bit & 63);
-            }
-            if (bits) visible_[static_cast<size_t>(word)] |= bits;
+        // Without branches: which bricks show follows the data, not a pattern.
+        auto shows = [&](uint32_t bins) {
+            const int first = static_cast<int>(bins & 0xffff), last = static_cast<int>(bins >> 16);
+            return first <= last && (!skip || !tableRef_->transparentBins(first, last));
         };
         // Per brick row, the span of bits set ([lo, hi), empty when lo >= hi).
-        visibleLo_.assign(brickRows, 0);
-        visibleHi_.assign(brickRows, 0);
         auto rowSpan = [&](size_t r) {
             const uint64_t* row = visible_.data() + r * static_cast<size_t>(maskWords_);
             int64_t lo = -1, hi = -1;
@@ -391,30 +369,81 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                 if (lo < 0) lo = w * 64 + __builtin_ctzll(row[w]);
                 hi = w * 64 + 64 - __builtin_clzll(row[w]);
             }
-            if (lo >= 0) {
-                visibleLo_[r] = lo;
-                visibleHi_[r] = hi;
-            }
+            visibleLo_[r] = lo >= 0 ? lo : 0;
+            visibleHi_[r] = lo >= 0 ? hi : 0;
         };
-        const int threads = std::clamp(options.threads, 1, 64);
-        if (threads == 1) {
-            for (int64_t bz = 0; bz < bEnd[2]; ++bz)
-                for (int64_t by = 0; by < bEnd[1]; ++by) brickLine(bz, by);
-            for (size_t r = 0; r < brickRows; ++r) rowSpan(r);
+        // The last frame's masks, where they are this key's but for the content the volume's
+        // bricks were updated from: only the bricks whose bins that update changed are redone
+        // (a progressive update changes a shell's worth, not the volume). Where fewer than
+        // half the bricks are left alike, or anything is unsure, the masks are built afresh.
+        const LayeredVolume::BrickUpdate update = volume.lastBrickUpdate();
+        VisibleKey from = key;
+        from.stamp = update.from;
+        const size_t words = brickRows * static_cast<size_t>(maskWords_);
+        if (update.changed && update.from != 0 &&
+            static_cast<int64_t>(update.changed->size()) * 2 < bEnd[0] * bEnd[1] * bEnd[2] &&
+            lastVisible(from, visible_, visibleLo_, visibleHi_) && visible_.size() == words &&
+            visibleLo_.size() == brickRows && visibleHi_.size() == brickRows) {
+            masksUpdated_ = true;
+            std::vector<uint8_t> touched(brickRows, 0);
+            const int64_t rowBits = maskWords_ * 64;
+            for (const uint32_t b : *update.changed) {
+                const int64_t at[3] = {b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1])};
+                if (at[0] >= bEnd[0] || at[1] >= bEnd[1] || at[2] >= bEnd[2]) continue;
+                const int64_t bit =
+                    at[0] * bitStride[0] + at[1] * bitStride[1] + at[2] * bitStride[2] + kMaskPad;
+                uint64_t& word = visible_[static_cast<size_t>(bit >> 6)];
+                const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
+                word = shows(brickBins[b]) ? word | mask : word & ~mask;
+                touched[static_cast<size_t>(bit / rowBits)] = 1;
+            }
+            for (size_t r = 0; r < brickRows; ++r)
+                if (touched[r]) rowSpan(r);
         } else {
-            // Shared by brick slices along z, or along y where z is i: either is k or j, so a
-            // thread owns whole mask rows (words no other thread writes) and finds their spans.
-            const int keyAxis = axis_[0] == 2 ? 1 : 2;
-            const bool keyIsK = axis_[2] == keyAxis;
-            onThreads(threads, [&](int t) {
-                for (int64_t bz = 0; bz < bEnd[2]; ++bz)
-                    for (int64_t by = 0; by < bEnd[1]; ++by)
-                        if ((keyAxis == 2 ? bz : by) % threads == t) brickLine(bz, by);
-                for (size_t r = 0; r < brickRows; ++r) {
-                    const int64_t row = static_cast<int64_t>(r);
-                    if ((keyIsK ? row / brickRowsJ_ : row % brickRowsJ_) % threads == t) rowSpan(r);
+            visible_.assign(words, 0);
+            // The bricks of row (bz, by), along x.
+            auto brickLine = [&](int64_t bz, int64_t by) {
+                const size_t b0 = static_cast<size_t>((bz * bg[1] + by) * bg[0]);
+                const int64_t bit0 = bz * bitStride[2] + by * bitStride[1] + kMaskPad;
+                // Bits gather in a register while the bricks fill one word (i along x).
+                int64_t word = -1;
+                uint64_t bits = 0;
+                for (int64_t bx = 0; bx < bEnd[0]; ++bx) {
+                    const bool on = shows(brickBins[b0 + static_cast<size_t>(bx)]);
+                    const int64_t bit = bit0 + bx * bitStride[0];
+                    if (bit >> 6 != word) {
+                        if (bits) visible_[static_cast<size_t>(word)] |= bits;
+                        word = bit >> 6;
+                        bits = 0;
+                    }
+                    bits |= uint64_t{on ? 0xfu : 0u} << (bit & 63);
                 }
-            });
+                if (bits) visible_[static_cast<size_t>(word)] |= bits;
+            };
+            visibleLo_.assign(brickRows, 0);
+            visibleHi_.assign(brickRows, 0);
+            const int threads = std::clamp(options.threads, 1, 64);
+            if (threads == 1) {
+                for (int64_t bz = 0; bz < bEnd[2]; ++bz)
+                    for (int64_t by = 0; by < bEnd[1]; ++by) brickLine(bz, by);
+                for (size_t r = 0; r < brickRows; ++r) rowSpan(r);
+            } else {
+                // Shared by brick slices along z, or along y where z is i: either is k or j, so
+                // a thread owns whole mask rows (words no other thread writes) and finds their
+                // spans.
+                const int keyAxis = axis_[0] == 2 ? 1 : 2;
+                const bool keyIsK = axis_[2] == keyAxis;
+                onThreads(threads, [&](int t) {
+                    for (int64_t bz = 0; bz < bEnd[2]; ++bz)
+                        for (int64_t by = 0; by < bEnd[1]; ++by)
+                            if ((keyAxis == 2 ? bz : by) % threads == t) brickLine(bz, by);
+                    for (size_t r = 0; r < brickRows; ++r) {
+                        const int64_t row = static_cast<int64_t>(r);
+                        if ((keyIsK ? row / brickRowsJ_ : row % brickRowsJ_) % threads == t)
+                            rowSpan(r);
+                    }
+                });
+            }
         }
     }
 

@@ -97,6 +97,12 @@ public:
     int intermediateHeight() const { return height_; }
     int principalAxis() const { return axis_[2]; }
     RenderMode mode() const { return tableRef_->mode(); }
+    // For tests: the brick masks (see visible_), and whether they were updated from the last
+    // frame's for the bricks a progressive update changed rather than built over every brick.
+    const std::vector<uint64_t>& visibleMasks() const { return visible_; }
+    const std::vector<int64_t>& visibleRowsLo() const { return visibleLo_; }
+    const std::vector<int64_t>& visibleRowsHi() const { return visibleHi_; }
+    bool masksUpdated() const { return masksUpdated_; }
 
     // Sample boxes: the samples of a part are given by their integer slice coordinates (a
     // sample at (i, j) of slice k reads i, i + 1 and j, j + 1 of that slice). Of the samples of
@@ -189,6 +195,7 @@ private:
     int64_t maskWords_ = 0, brickRowsJ_ = 0;
     std::vector<int64_t> visibleLo_, visibleHi_;
     uint64_t contentStamp_ = 0; // the volume's when the masks were made (they go to a cache)
+    bool masksUpdated_ = false;
     // Gradient shading: per normal code, the factor on the colour and the specular term.
     bool shade_ = false;
     std::shared_ptr<const std::vector<float>> shadeTableRef_; // shared between frames of a view
