@@ -594,26 +594,6 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
     const int64_t bricks = nb[0] * nb[1] * nb[2];
     constexpr int64_t kMaxCellSide = 128; // 2k, k at most 64
     assert(cellSide_ <= kMaxCellSide);
-    // Per cell read and axis, the offsets into its tile of the positions it holds ([from, to)).
-    int64_t from[8][3], to[8][3];
-    for (int d = 0; d < 8; ++d)
-        for (int a = 0; a < 3; ++a) {
-            const bool after = d >> a & 1;
-            from[d][a] = after ? m[a] : first[a];
-            to[d][a] = after ? (last[a] == m[a] ? std::min(valid[a], m[a] + 1) : m[a])
-                             : std::min(valid[a], std::min(last[a] + 1, m[a]));
-        }
-    auto offsets = [&](const Tile& t, int d, int a, int64_t* out) {
-        const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
-        const int64_t off = c[a] * cellSide_ - t.origin[a];
-        if (t.shift == r[a]) { // one value a position (origins are multiples of 2^shift)
-            const int64_t at0 = (off >> t.shift) * stride;
-            for (int64_t i = from[d][a]; i < to[d][a]; ++i) out[i] = at0 + i * stride;
-        } else {
-            for (int64_t i = from[d][a]; i < to[d][a]; ++i)
-                out[i] = ((off + (i << r[a])) >> t.shift) * stride;
-        }
-    };
     float* lo;
     float* hi;
     if (fixed) {
@@ -642,7 +622,12 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
             const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
             const int64_t off = c[a] * cellSide_ - t.origin[a];
             const int ra = r[a], shift = t.shift;
-            for (int64_t i = i0; i < i1; ++i) out[i] = ((off + (i << ra)) >> shift) * stride;
+            if (shift == ra) { // one value a position (tile origins are multiples of 2^shift)
+                const int64_t at0 = (off >> shift) * stride;
+                for (int64_t i = i0; i < i1; ++i) out[i] = at0 + i * stride;
+            } else {
+                for (int64_t i = i0; i < i1; ++i) out[i] = ((off + (i << ra)) >> shift) * stride;
+            }
         };
         alignas(16) float row[kMaxCellSide + 8] = {}; // xRow reads up to 7 floats past m
         for (int dz = 0; dz <= 4; dz += 4) {
@@ -694,6 +679,26 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
         }
         CellPasses{g[1], g[2], p[1], p[2], xl, xh, yl, yh, lo, hi}.yz();
     } else {
+        // Per cell read and axis, the offsets into its tile of the positions it holds ([from, to)).
+        int64_t from[8][3], to[8][3];
+        for (int d = 0; d < 8; ++d)
+            for (int a = 0; a < 3; ++a) {
+                const bool after = d >> a & 1;
+                from[d][a] = after ? m[a] : first[a];
+                to[d][a] = after ? (last[a] == m[a] ? std::min(valid[a], m[a] + 1) : m[a])
+                                 : std::min(valid[a], std::min(last[a] + 1, m[a]));
+            }
+        auto offsets = [&](const Tile& t, int d, int a, int64_t* out) {
+            const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
+            const int64_t off = c[a] * cellSide_ - t.origin[a];
+            if (t.shift == r[a]) { // one value a position (origins are multiples of 2^shift)
+                const int64_t at0 = (off >> t.shift) * stride;
+                for (int64_t i = from[d][a]; i < to[d][a]; ++i) out[i] = at0 + i * stride;
+            } else {
+                for (int64_t i = from[d][a]; i < to[d][a]; ++i)
+                    out[i] = ((off + (i << r[a])) >> t.shift) * stride;
+            }
+        };
         const int64_t gridSize = g[0] * g[1] * g[2];
         const int64_t size1 = nb[2] * g[1] * g[0], size2 = nb[2] * nb[1] * g[0];
         scratch.resize(static_cast<size_t>(gridSize + 2 * size1 + 2 * size2 + 2 * bricks));
@@ -725,6 +730,28 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
             RuntimeShape{{g[0], g[1], g[2]}, {p[0], p[1], p[2]}, {nb[0], nb[1], nb[2]}});
     }
     const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
+    bool allNeeded = true;
+    for (int axes = 0; axes < 8; ++axes) allNeeded &= needed[axes];
+    if (fixed && allNeeded && b0[0] + b0[1] + b0[2] == 0 && b1[0] + b1[1] + b1[2] == 9) {
+        // The whole cell, four bricks (a row along x) at a time; most often none changed.
+        for (int64_t bz = 0; bz < 4; ++bz)
+            for (int64_t by = 0; by < 4; ++by) {
+                uint32_t bins[4];
+                bins4(lo + 4 * (bz * 4 + by), hi + 4 * (bz * 4 + by), binning, bins);
+                const size_t row = static_cast<size_t>(
+                    ((c[2] * 4 + bz) * brickGrid_[1] + c[1] * 4 + by) * brickGrid_[0] + c[0] * 4);
+                uint32_t* old = brickBins_.data() + row;
+                if (((old[0] ^ bins[0]) | (old[1] ^ bins[1]) | (old[2] ^ bins[2]) |
+                     (old[3] ^ bins[3])) == 0)
+                    continue;
+                for (int bx = 0; bx < 4; ++bx)
+                    if (old[bx] != bins[bx]) {
+                        old[bx] = bins[bx];
+                        changed.push_back(static_cast<uint32_t>(row + static_cast<size_t>(bx)));
+                    }
+            }
+        return;
+    }
     for (int64_t bz = b0[2] - gb[2]; bz < nb[2]; ++bz) {
         const int64_t lz = gb[2] + bz;
         if (lz > b1[2]) break;
@@ -736,19 +763,6 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 ((c[2] * perCell + lz) * brickGrid_[1] + c[1] * perCell + ly) * brickGrid_[0] +
                 c[0] * perCell);
             const int64_t at = (bz * nb[1] + by) * nb[0];
-            if (fixed && b0[0] == 0 && b1[0] == 3 && needed[axesYZ] && needed[axesYZ | 1]) {
-                // The row's 4 bricks at once; most often none changed.
-                uint32_t bins[4];
-                bins4(lo + at, hi + at, binning, bins);
-                uint32_t* old = brickBins_.data() + row;
-                if (std::equal(bins, bins + 4, old)) continue;
-                for (int bx = 0; bx < 4; ++bx)
-                    if (old[bx] != bins[bx]) {
-                        old[bx] = bins[bx];
-                        changed.push_back(static_cast<uint32_t>(row + static_cast<size_t>(bx)));
-                    }
-                continue;
-            }
             for (int64_t bx = b0[0] - gb[0]; bx < nb[0]; ++bx) {
                 const int64_t lx = gb[0] + bx;
                 if (lx > b1[0]) break;

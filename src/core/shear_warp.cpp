@@ -386,16 +386,42 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             visibleLo_.size() == brickRows && visibleHi_.size() == brickRows) {
             masksUpdated_ = true;
             std::vector<uint8_t> touched(brickRows, 0);
-            const int64_t rowBits = maskWords_ * 64;
+            // In plain locals (not arrays in memory that the stores below could alias), so that
+            // they stay in registers. Brick grids fit 32 bits (bricks are numbered by uint32_t).
+            const uint32_t bgx = static_cast<uint32_t>(bg[0]),
+                           bgxy = bgx * static_cast<uint32_t>(bg[1]);
+            int64_t rowStride[3]; // a brick's mask row: (brick k, brick j)
+            rowStride[axis_[0]] = 0;
+            rowStride[axis_[1]] = 1;
+            rowStride[axis_[2]] = brickRowsJ_;
+            const int64_t bx = bitStride[0], by = bitStride[1], bz = bitStride[2];
+            const int64_t rx = rowStride[0], ry = rowStride[1], rz = rowStride[2];
+            uint64_t* const maskWords = visible_.data();
+            uint8_t* const rows = touched.data();
+            const uint32_t* const bins = brickBins.data();
+            const ClassifyTable& table = *tableRef_;
+            // Changed bricks come in runs along x (a cell's rows of bricks): the next of a run
+            // is one brick on, in the same mask row.
+            int64_t x = -1, bit = 0;
+            uint32_t prev = 0;
             for (const uint32_t b : *update.changed) {
-                const int64_t at[3] = {b % bg[0], b / bg[0] % bg[1], b / (bg[0] * bg[1])};
-                if (at[0] >= bEnd[0] || at[1] >= bEnd[1] || at[2] >= bEnd[2]) continue;
-                const int64_t bit =
-                    at[0] * bitStride[0] + at[1] * bitStride[1] + at[2] * bitStride[2] + kMaskPad;
-                uint64_t& word = visible_[static_cast<size_t>(bit >> 6)];
+                if (b == prev + 1 && x >= 0 && x + 1 < bEnd[0]) {
+                    ++x;
+                    bit += bx;
+                } else {
+                    x = b % bgx;
+                    const int64_t y = b % bgxy / bgx, z = b / bgxy;
+                    assert(x < bEnd[0] && y < bEnd[1] && z < bEnd[2]);
+                    bit = x * bx + y * by + z * bz + kMaskPad;
+                    rows[x * rx + y * ry + z * rz] = 1;
+                }
+                prev = b;
+                const uint32_t v = bins[b];
+                const int first = static_cast<int>(v & 0xffff), last = static_cast<int>(v >> 16);
+                const bool on = first <= last && (!skip || !table.transparentBins(first, last));
                 const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
-                word = shows(brickBins[b]) ? word | mask : word & ~mask;
-                touched[static_cast<size_t>(bit / rowBits)] = 1;
+                uint64_t& word = maskWords[bit >> 6];
+                word = on ? word | mask : word & ~mask;
             }
             for (size_t r = 0; r < brickRows; ++r)
                 if (touched[r]) rowSpan(r);
