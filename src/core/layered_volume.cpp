@@ -213,9 +213,14 @@ const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
         // + border it holds, each once with the directions it was reached from.
         if (cellAfterDirty_.size() != cells_.size()) cellAfterDirty_.assign(cells_.size(), 0);
         beforeDirty_.clear();
+        const Dims& dims = layout_.dims();
         for (const int64_t cell : dirtyCells_) {
             const int64_t c[3] = {cell % cellGrid_[0], cell / cellGrid_[0] % cellGrid_[1],
                                   cell / (cellGrid_[0] * cellGrid_[1])};
+            // A cell past the extent (the padding) is never read.
+            if (c[0] * cellSide_ >= dims[0] || c[1] * cellSide_ >= dims[1] ||
+                c[2] * cellSide_ >= dims[2])
+                continue;
             for (int e = 1; e < 8; ++e) {
                 const int64_t n[3] = {c[0] - (e & 1), c[1] - (e >> 1 & 1), c[2] - (e >> 2 & 1)};
                 if (n[0] < 0 || n[1] < 0 || n[2] < 0) continue;
@@ -330,6 +335,7 @@ struct F4 {
     __m128 v;
     static F4 load(const float* p) { return {_mm_loadu_ps(p)}; }
     static F4 all(float x) { return {_mm_set1_ps(x)}; }
+    static F4 of(float a, float b, float c, float d) { return {_mm_setr_ps(a, b, c, d)}; }
     static F4 at(const float* p, int64_t step) { // p[0], p[step], p[2 step], p[3 step]
         return {_mm_setr_ps(p[0], p[step], p[2 * step], p[3 * step])};
     }
@@ -350,6 +356,7 @@ struct F4 {
     float v[4];
     static F4 load(const float* p) { return {{p[0], p[1], p[2], p[3]}}; }
     static F4 all(float x) { return {{x, x, x, x}}; }
+    static F4 of(float a, float b, float c, float d) { return {{a, b, c, d}}; }
     static F4 at(const float* p, int64_t step) {
         return {{p[0], p[step], p[2 * step], p[3 * step]}};
     }
@@ -448,6 +455,33 @@ inline void xRun(const float* src, float after, int64_t p, float* row, float* l4
     std::copy(src, src + 4 * p, row);
     row[4 * p] = after;
     xRow(row, p, l4, h4);
+}
+
+// The 4 bricks of a row of a 16-voxel cell whose own part is a tile's row at 2^shift voxels a
+// value (src: the cell's first), the next cell's first voxel `after`: brick b reads voxels
+// 4b .. 4b + 4, values 4b >> shift .. (4b + 4) >> shift, so at most two from a coarse tile.
+inline void xOwn(const float* src, int shift, float after, float* row, float* l4, float* h4) {
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    F4 a, b;
+    if (shift == 1 || shift == 2) {
+        xRun(src, after, shift == 1 ? 2 : 1, row, l4, h4);
+        return;
+    }
+    if (shift == 0) {
+        std::copy(src, src + 16, row);
+        row[16] = after;
+        xRow(row, 4, l4, h4);
+        return;
+    }
+    if (shift == 3) {
+        a = F4::of(src[0], src[0], src[1], src[1]);
+        b = F4::of(src[0], src[1], src[1], after);
+    } else { // one value over the cell
+        a = F4::all(src[0]);
+        b = F4::of(src[0], src[0], src[0], after);
+    }
+    min4(b, min4(a, F4::all(inf))).store(l4);
+    max4(b, max4(a, F4::all(-inf))).store(h4);
 }
 
 // Then along y (rows of F4, g1 per plane, p1 a brick) and z (g2 planes, p2 a brick).
@@ -637,9 +671,9 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 const Tile* own = tiles[dz | dy];
                 const Tile* next = nextX ? tiles[dz | dy | 1] : nullptr;
                 if (y0 >= y1 || z0 >= z1 || (!own && !next)) continue;
-                // Along x the cell's tile is a run of values where it is at the grid's
-                // resolution (and the extent does not cut the row), else read value by value.
-                const bool run = own && own->shift == r[0] && ownTo == m[0];
+                // Along x the cell's tile is read at its own resolution (xOwn) where the extent
+                // does not cut the row, else value by value at the grid's.
+                const bool run = own && ownTo == m[0];
                 int64_t ox[kMaxCellSide + 1], oy[kMaxCellSide + 1], oz[kMaxCellSide + 1];
                 int64_t ny[kMaxCellSide + 1], nz[kMaxCellSide + 1], nx = 0;
                 const float* ownValues = own ? own->values.data() : nullptr;
@@ -656,13 +690,46 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                     axisOffsets(*next, 1, y0, y1, ny);
                     axisOffsets(*next, 2, z0, z1, nz);
                 }
+                // The common rows (the cell's tile and the next cell's both held, the extent
+                // not cutting the row) with the tile's shift known at compile time.
+                const auto rows = [&](auto shift) {
+                    for (int64_t z = z0; z < z1; ++z) {
+                        const float* ownPlane = ownValues + oz[z];
+                        const float* nextPlane = nextValues + nx + nz[z];
+                        float* l4 = xl + 4 * z * g[1];
+                        float* h4 = xh + 4 * z * g[1];
+                        for (int64_t y = y0; y < y1; ++y)
+                            xOwn(ownPlane + oy[y], shift(), nextPlane[ny[y]], row, l4 + 4 * y,
+                                 h4 + 4 * y);
+                    }
+                };
+                if (run && next) {
+                    switch (std::min(own->shift, 4)) {
+                    case 0:
+                        rows([] { return 0; });
+                        break;
+                    case 1:
+                        rows([] { return 1; });
+                        break;
+                    case 2:
+                        rows([] { return 2; });
+                        break;
+                    case 3:
+                        rows([] { return 3; });
+                        break;
+                    default:
+                        rows([] { return 4; });
+                        break;
+                    }
+                    continue;
+                }
                 for (int64_t z = z0; z < z1; ++z)
                     for (int64_t y = y0; y < y1; ++y) {
                         float* l4 = xl + 4 * (z * g[1] + y);
                         float* h4 = xh + 4 * (z * g[1] + y);
                         const float after = next ? nextValues[nx + ny[y] + nz[z]] : nan;
                         if (run) {
-                            xRun(ownValues + oy[y] + oz[z], after, p[0], row, l4, h4);
+                            xOwn(ownValues + oy[y] + oz[z], own->shift, after, row, l4, h4);
                             continue;
                         }
                         if (own) {
