@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cassert>
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 #if defined(__SSE2__)
@@ -663,7 +664,7 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 for (int64_t i = i0; i < i1; ++i) out[i] = ((off + (i << ra)) >> shift) * stride;
             }
         };
-        alignas(16) float row[kMaxCellSide + 8] = {}; // xRow reads up to 7 floats past m
+        alignas(16) float row[kMaxCellSide + 8]; // xRow reads positions 0 .. m + 1
         for (int dz = 0; dz <= 4; dz += 4) {
             const int64_t z0 = dz ? m[2] : 0, z1 = std::min(valid[2], dz ? m[2] + 1 : m[2]);
             for (int dy = 0; dy <= 2; dy += 2) {
@@ -675,7 +676,9 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 // does not cut the row, else value by value at the grid's.
                 const bool run = own && ownTo == m[0];
                 int64_t ox[kMaxCellSide + 1], oy[kMaxCellSide + 1], oz[kMaxCellSide + 1];
-                int64_t ny[kMaxCellSide + 1], nz[kMaxCellSide + 1], nx = 0;
+                int64_t nyOwn[kMaxCellSide + 1], nzOwn[kMaxCellSide + 1], nx = 0;
+                const int64_t* ny = nyOwn;
+                const int64_t* nz = nzOwn;
                 const float* ownValues = own ? own->values.data() : nullptr;
                 const float* nextValues = next ? next->values.data() : nullptr;
                 if (own) {
@@ -687,8 +690,13 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 if (next) {
                     axisOffsets(*next, 0, m[0], m[0] + 1, ox);
                     nx = ox[m[0]];
-                    axisOffsets(*next, 1, y0, y1, ny);
-                    axisOffsets(*next, 2, z0, z1, nz);
+                    if (next == own) { // one tile over both cells: the same rows
+                        ny = oy;
+                        nz = oz;
+                    } else {
+                        axisOffsets(*next, 1, y0, y1, nyOwn);
+                        axisOffsets(*next, 2, z0, z1, nzOwn);
+                    }
                 }
                 // The common rows (the cell's tile and the next cell's both held, the extent
                 // not cutting the row) with the tile's shift known at compile time.
@@ -740,6 +748,7 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                             std::fill(row, row + m[0], nan);
                         }
                         row[m[0]] = after;
+                        row[m[0] + 1] = nan; // read (p = 2), never used
                         xRow(row, p[0], l4, h4);
                     }
             }
@@ -808,9 +817,7 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                 const size_t row = static_cast<size_t>(
                     ((c[2] * 4 + bz) * brickGrid_[1] + c[1] * 4 + by) * brickGrid_[0] + c[0] * 4);
                 uint32_t* old = brickBins_.data() + row;
-                if (((old[0] ^ bins[0]) | (old[1] ^ bins[1]) | (old[2] ^ bins[2]) |
-                     (old[3] ^ bins[3])) == 0)
-                    continue;
+                if (std::memcmp(old, bins, sizeof bins) == 0) continue;
                 for (int bx = 0; bx < 4; ++bx)
                     if (old[bx] != bins[bx]) {
                         old[bx] = bins[bx];
