@@ -237,12 +237,22 @@ const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
             changedBy_.resize(static_cast<size_t>(shares));
             scratch_.resize(static_cast<size_t>(shares));
         }
+        // Room for every brick the update may change, so the lists do not grow by copies (pages
+        // of the room not written are never touched).
+        const int64_t perCell = std::max<int64_t>(1, cellSide_ >> kBrickShift);
+        const size_t most =
+            std::min(brickBins_.size(), (dirtyCells_.size() + beforeDirty_.size()) *
+                                            static_cast<size_t>(perCell * perCell * perCell + 8));
         onThreads(shares, [&](int share) {
-            changedBy_[static_cast<size_t>(share)].clear();
+            std::vector<uint32_t>& changed = changedBy_[static_cast<size_t>(share)];
+            changed.clear();
+            changed.reserve(shares == 1 ? most : most / static_cast<size_t>(shares) + 64);
             updateBricks(share, shares);
         });
+        // One share's list is taken as it is (the buffers swap, so neither is made afresh).
         bricksChanged_.clear();
-        for (int share = 0; share < shares; ++share) {
+        if (shares == 1) bricksChanged_.swap(changedBy_[0]);
+        for (int share = 0; share < shares && shares > 1; ++share) {
             const std::vector<uint32_t>& part = changedBy_[static_cast<size_t>(share)];
             bricksChanged_.insert(bricksChanged_.end(), part.begin(), part.end());
         }
