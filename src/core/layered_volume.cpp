@@ -614,9 +614,10 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
             if (!(d >> a & 1) && tiles[d]) r[a] = std::min(r[a], tiles[d]->shift);
         p[a] = 1 << (bs - r[a]);
     }
-    // The common case, 16-voxel cells (k = 8), goes four bricks at a time (CellPasses) over a
-    // grid of the whole cell, even where only its last bricks are needed or the extent cuts it
-    // (the positions past it hold NaN).
+    // The common case, 16-voxel cells (k = 8), goes four bricks at a time (xOwn, CellPasses)
+    // over the whole cell, even where only its last bricks are needed or the extent cuts it
+    // (positions past it read nothing); other cells through a grid of positions (BoxPasses)
+    // over just the bricks to do.
     const bool fixed = cellSide_ == 16;
     int64_t gb[3], m[3], first[3], last[3], valid[3], g[3], nb[3]; // gb: the grid's first brick
     bool holes = false; // some position holds nothing or lies past the extent
