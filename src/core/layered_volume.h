@@ -137,10 +137,11 @@ private:
     // Recomputes the bricks whose reads fall in the cells placed since the last time, those of
     // the cells (each brick lies in one) of the cell slices z = share, share + shares, ...
     void updateBricks(int share, int shares) const;
-    // The bricks of cell `cell` whose local position (0 .. cellSide / 4 - 1 per axis) has the
-    // axes where it is the cell's last set as in `axes` (bits x, y, z) for some `axes` with
-    // needed[axes]; their bins from the cell's tile and those of the 7 cells after it, each read
-    // at its own resolution. Changed bins go to `changed`.
+    // The bricks of cell `cell` that `needed` asks for, by the axes (bits x, y, z) along which a
+    // brick is the cell's last (a cell before a changed one needs only the bricks reading it:
+    // the last along the axes towards it); their bins from the cell's tile and those of the 7
+    // cells after it, each read at its own resolution. The bricks whose bins change go to
+    // `changed`.
     void updateCellBricks(int64_t cell, const bool needed[8], std::vector<float>& scratch,
                           std::vector<uint32_t>& changed) const;
     // The same for cells smaller than a brick (k = 2 without detail levels), voxel by voxel.
