@@ -340,6 +340,11 @@ struct BoxPasses {
     }
 };
 
+// At least n floats; never shrunk, so that a cell after a smaller one does not zero its room.
+inline void growScratch(std::vector<float>& scratch, int64_t n) {
+    if (scratch.size() < static_cast<size_t>(n)) scratch.resize(static_cast<size_t>(n));
+}
+
 // Four floats: one per brick of a row of a 16-voxel cell (bricks 0 .. 3 along x).
 #if defined(__SSE2__)
 struct F4 {
@@ -647,7 +652,7 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
         // value beside it (NaN where nothing is held) make the row's 4 bricks (xRun, xRow); no
         // grid of the whole cell. Rows go by the cells they read (before or at m along y, z).
         const int64_t sizeX = 4 * g[1] * g[2], sizeY = 4 * 4 * g[2];
-        scratch.resize(static_cast<size_t>(2 * sizeX + 2 * sizeY + 2 * bricks));
+        growScratch(scratch, 2 * sizeX + 2 * sizeY + 2 * bricks);
         float* xl = scratch.data();
         float* xh = xl + sizeX;
         float* yl = xh + sizeX;
@@ -788,7 +793,7 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
         };
         const int64_t gridSize = g[0] * g[1] * g[2];
         const int64_t size1 = nb[2] * g[1] * g[0], size2 = nb[2] * nb[1] * g[0];
-        scratch.resize(static_cast<size_t>(gridSize + 2 * size1 + 2 * size2 + 2 * bricks));
+        growScratch(scratch, gridSize + 2 * size1 + 2 * size2 + 2 * bricks);
         float* grid = scratch.data();
         float* lo1 = grid + gridSize;
         float* hi1 = lo1 + size1;
