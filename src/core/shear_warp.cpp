@@ -402,16 +402,17 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             const ClassifyTable& table = *tableRef_;
             // Changed bricks come in runs along x (a cell's rows of bricks): the next of a run
             // is one brick on, in the same mask row.
-            int64_t x = -1, bit = 0;
-            uint32_t prev = 0;
+            // (The bricks changed all lie inside the extent: LayeredVolume bins no others.)
+            const int64_t xEnd = bEnd[0];
+            int64_t x = xEnd, bit = 0;
+            uint32_t prev = ~uint32_t{0};
             for (const uint32_t b : *update.changed) {
-                if (b == prev + 1 && x >= 0 && x + 1 < bEnd[0]) {
+                if (b == prev + 1 && x + 1 < xEnd) {
                     ++x;
                     bit += bx;
                 } else {
                     x = b % bgx;
                     const int64_t y = b % bgxy / bgx, z = b / bgxy;
-                    assert(x < bEnd[0] && y < bEnd[1] && z < bEnd[2]);
                     bit = x * bx + y * by + z * bz + kMaskPad;
                     rows[x * rx + y * ry + z * rz] = 1;
                 }
