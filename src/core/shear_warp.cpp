@@ -462,6 +462,25 @@ inline int lowestBit(uint64_t m) {
     return __builtin_ctzll(m);
 }
 
+#if defined(__SSE2__)
+// Entry `ev` (r, g, b, a) lit with normal code `normal`'s shading entry (d, s, 1, 0): the colour
+// min(e.a, e.c·d + s·e.a) per channel (min(e.a, x) is std::min(x, e.a)), alpha kept exact
+// ((d, d, d, 1) and (s, s, s, 0)).
+inline __m128 litEntry(__m128 ev, const float* shadeTable, unsigned normal) {
+    const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
+    const __m128 ds = _mm_loadu_ps(shadeTable + kShadeStride * normal);
+    const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(2, 0, 0, 0));
+    const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(3, 1, 1, 1)), ea);
+    return _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
+}
+// acc + (1 − acc.a)·e per channel: front-to-back compositing, premultiplied.
+inline __m128 overAcc(__m128 av, __m128 e) {
+    const __m128 tr =
+        _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+    return _mm_add_ps(av, _mm_mul_ps(tr, e));
+}
+#endif
+
 } // namespace
 
 namespace {
@@ -568,17 +587,8 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                 // std::min(x, e.a), and alpha is kept as it is). A transparent sample is lit and
                 // composited too (its entry is 0 and stays 0, so the pixel does not move): no
                 // branch on the data, which no predictor would guess.
-                const __m128 ev = _mm_loadu_ps(&entries[bin].r);
-                const __m128 ea = _mm_shuffle_ps(ev, ev, _MM_SHUFFLE(3, 3, 3, 3));
-                // The entry (d, s, 1, 0): (d, d, d, 1) and (s, s, s, 0) leave alpha exact.
-                const __m128 ds = _mm_loadu_ps(shadeTable + kShadeStride * normal);
-                const __m128 d = _mm_shuffle_ps(ds, ds, _MM_SHUFFLE(2, 0, 0, 0));
-                const __m128 sp = _mm_mul_ps(_mm_shuffle_ps(ds, ds, _MM_SHUFFLE(3, 1, 1, 1)), ea);
-                const __m128 el = _mm_min_ps(ea, _mm_add_ps(_mm_mul_ps(ev, d), sp));
-                __m128 av = _mm_loadu_ps(&acc.r);
-                const __m128 tr =
-                    _mm_sub_ps(_mm_set1_ps(1.0f), _mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
-                av = _mm_add_ps(av, _mm_mul_ps(tr, el));
+                const __m128 el = litEntry(_mm_loadu_ps(&entries[bin].r), shadeTable, normal);
+                const __m128 av = overAcc(_mm_loadu_ps(&acc.r), el);
                 _mm_storeu_ps(&acc.r, av);
                 steps += opaque[bin];
                 alpha = _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
@@ -611,6 +621,40 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                     cutRow[u >> 6] |= uint64_t{1} << (u & 63);
             }
         };
+#if defined(__SSE2__)
+        // Four samples of rays base + bitNo0 ... + 3, all going into the front image with the
+        // one threshold (no per-ray ones): bins `bins4`, nearest normals from `normals4`. Each
+        // ray composites as composite() does (the same operations, so the same pixels); only the
+        // threshold test is the four rays' at once, one branch rather than four.
+        auto compositeFour = [&](int bitNo0, const int32_t* bins4, const uint16_t* normals4) {
+            Rgba* const px = f + base + bitNo0;
+            uint64_t codes = 0;
+            if constexpr (kShade) __builtin_memcpy(&codes, normals4, sizeof codes);
+            __m128 av[4];
+            for (int l = 0; l < 4; ++l) {
+                const int bin = bins4[l];
+                __m128 el = _mm_loadu_ps(&entries[bin].r);
+                if constexpr (kShade)
+                    el = litEntry(el, shadeTable, static_cast<unsigned>(codes >> 16 * l & 0xffff));
+                av[l] = overAcc(_mm_loadu_ps(&px[l].r), el);
+                _mm_storeu_ps(&px[l].r, av[l]);
+                steps += opaque[bin];
+            }
+            if (!terminate) return;
+            const __m128 alphas =
+                _mm_movehl_ps(_mm_unpackhi_ps(av[2], av[3]), _mm_unpackhi_ps(av[0], av[1]));
+            for (int stop = _mm_movemask_ps(_mm_cmpge_ps(alphas, _mm_set1_ps(stopAlpha))); stop;
+                 stop &= stop - 1) {
+                const int bitNo = bitNo0 + lowestBit(static_cast<uint64_t>(stop));
+                const int64_t u = base + bitNo;
+                go[q] &= ~(uint64_t{1} << bitNo);
+                met[q] |= uint64_t{1} << bitNo;
+                if (stopsRow) stopsRow[u] = t;
+                if (cutRow && transmitRow && transmitRow[u] < 1.0f)
+                    cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+            }
+        };
+#endif
         // One sample from its four values.
         auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
                           const uint16_t* normalAt) {
@@ -702,6 +746,11 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                     alignas(16) int32_t bins[4];
                     _mm_store_si128(reinterpret_cast<__m128i*>(bins),
                                     _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(x, zero4), top4)));
+                    if (!kPerRay && lanes == 15) {
+                        samples += 4;
+                        compositeFour(static_cast<int>(c0 + shift), bins, normalRow + c0);
+                        continue;
+                    }
                     for (uint64_t l = lanes; l; l &= l - 1) {
                         ++samples;
                         const int lane = lowestBit(l);
