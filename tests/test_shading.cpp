@@ -179,6 +179,37 @@ TEST(Shading, shearWarpAgreesWithTheShadedRayCaster) {
     }
 }
 
+TEST(Shading, aWholeFrameCompositesFourRaysAtOnceAsItDoesOneAtATime) {
+    // A whole frame (one threshold for every ray) composites a group of four going rays at once
+    // (fastRow's compositeFour); a render with per-ray thresholds (here an empty inner box, which
+    // takes no sample) takes them one at a time. Both must give the same bits, lit or not, with
+    // rays stopping inside groups (early termination) and without.
+    const Volume v = readAll(*makePhantom(parsePhantomSpec("marschner-lobb:64")));
+    const LayeredVolume lv = LayeredVolume::fromVolume(v, Layout(v.info.dims, {}));
+    const Box all{{0, 0, 0}, v.info.dims}, none{{0, 0, 0}, {0, 0, 0}};
+    bool alongZ = false;
+    for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {20.0, 10.0}, {200.0, -15.0}})
+        for (bool shading : {true, false})
+            for (double termination : {1.0 / 512, 0.0}) {
+                RenderOptions o;
+                o.terminationTransmittance = termination;
+                const ShearWarp sw(lv, surfaceTf(shading), makeView(yaw, pitch, 64, 64), o);
+                // Along z, a tile's rows are the rays' rows: the four-lane path.
+                alongZ |= sw.principalAxis() == 2;
+                Image whole, front, back;
+                const RenderStats a = sw.renderAll(whole);
+                const RenderStats b = sw.renderShell(all, &none, front, back);
+                ASSERT_GT(a.steps, 0);
+                EXPECT_EQ(maxChannelDifference(whole, front), 0.0)
+                    << "yaw " << yaw << " shading " << shading << " termination " << termination;
+                EXPECT_EQ(a.samples, b.samples);
+                EXPECT_EQ(a.steps, b.steps);
+                EXPECT_EQ(a.rays, b.rays);
+                EXPECT_EQ(maxChannelDifference(back, Image(back.width(), back.height())), 0.0);
+            }
+    EXPECT_TRUE(alongZ);
+}
+
 TEST(Shading, normalsEncodeToWithinAFewDegrees) {
     for (const auto& n : {std::array<double, 3>{1, 0, 0},
                           {0, -1, 0},
