@@ -540,6 +540,9 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     const int64_t cside = int64_t{1} << cs;
     const float fracI = a.fracI, fracJ = a.fracJ, stopAlpha = a.stopAlpha;
     const bool nearI = a.nearI, nearJ = a.nearJ, terminate = a.terminate;
+    // The row of the nearest normals (j0's or j1's) is the same for every cell of the call.
+    const Cell* const cellsN = nearJ ? cellsB : cellsA;
+    const int64_t fullN = nearJ ? fullB : fullA;
     const ClassifyTable::Binning binning = a.binning;
     const Rgba* const entries = a.entries;
     const uint8_t* const opaque = a.opaque;
@@ -687,8 +690,8 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
             const float* rowB = cb.vals + (cb.off + fullB);
             const uint16_t* rowN = nullptr;
             if constexpr (kShade) {
-                const Cell& c = nearJ ? cb : ca;
-                if (c.normals) rowN = c.normals + c.off + (nearJ ? fullB : fullA);
+                const Cell& c = cellsN[ci];
+                if (c.normals) rowN = c.normals + (c.off + fullN);
             }
             if (ahead) {
                 // The rows this ray row reads in the next slice are in the same cells, or next
