@@ -520,7 +520,7 @@ TEST(CoarseRays, threadsChangeNoBitOfAnyIteration) {
     EXPECT_GT(compared, 10);
 }
 
-TEST(RayLattice, markSamplesInMarksExactlyTheRaysWithASampleInTheBox) {
+TEST(RayLattice, markSamplesInMarksExactlyTheRaysWithASampleInTheBoxAndRaysMeetingBoundsThem) {
     // Paths come from ShearWarp::markSamplesIn: against the renderer itself, whose pixel is
     // non-zero exactly where its ray has a sample in the box (every voxel opaque, no
     // termination). The box's sheared outline, not its bounding rectangle (which once put a
@@ -538,12 +538,23 @@ TEST(RayLattice, markSamplesInMarksExactlyTheRaysWithASampleInTheBox) {
         sw.markSamplesIn(box, rays);
         Image front, back;
         sw.renderShell(box, nullptr, front, back);
+        // raysMeeting (where the parts inside a progressive render read what this one lets
+        // through) is the bounding window of those rays.
+        const PixelWindow window = sw.raysMeeting(box);
+        PixelWindow bound{sw.intermediateWidth(), sw.intermediateHeight(), 0, 0};
         for (int v = 0; v < sw.intermediateHeight(); ++v)
             for (int u = 0; u < sw.intermediateWidth(); ++u) {
                 const bool set = rays.row(v)[u >> 6] >> (u & 63) & 1;
                 EXPECT_EQ(set, front.at(u, v).a > 0) << yaw << ": " << u << "," << v;
                 marked += set;
+                if (set)
+                    bound = {std::min(bound.x0, u), std::min(bound.y0, v),
+                             std::max(bound.x1, u + 1), std::max(bound.y1, v + 1)};
             }
+        EXPECT_EQ(window.x0, bound.x0) << yaw;
+        EXPECT_EQ(window.y0, bound.y0) << yaw;
+        EXPECT_EQ(window.x1, bound.x1) << yaw;
+        EXPECT_EQ(window.y1, bound.y1) << yaw;
     }
     EXPECT_GT(marked, 500);
 }

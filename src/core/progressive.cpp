@@ -138,24 +138,40 @@ bool inside(const Box& a, const Box& b) {
 // `inner` (null: none): the resolution a part between them is held at. 0 where nothing is held.
 int finestShift(const LayeredVolume& volume, const Box& outer, const Box* inner) {
     const Dims& g = volume.cellGrid();
+    const Dims& dims = volume.dims();
     const int64_t cs = volume.cellSide();
-    const Box extent{{0, 0, 0}, volume.dims()};
-    int finest = -1;
+    // Per axis and cell of outer's range: whether its slab lies outside the extent, and
+    // whether inside inner's slab (a cell inside inner along every axis is inner's).
     int64_t lo[3], hi[3];
+    std::vector<uint8_t> outside[3], within[3];
     for (int a = 0; a < 3; ++a) {
+        if (outer.size[a] <= 0) return 0;
         lo[a] = outer.origin[a] / cs;
         hi[a] = std::min(g[a], (outer.origin[a] + outer.size[a] + cs - 1) / cs);
+        for (int64_t c = lo[a]; c < hi[a]; ++c) {
+            const int64_t c0 = c * cs, c1 = std::min(c0 + cs, dims[a]);
+            outside[a].push_back(c0 >= dims[a] ? 1 : 0);
+            within[a].push_back(
+                inner && c0 >= inner->origin[a] && c1 <= inner->origin[a] + inner->size[a] ? 1 : 0);
+        }
     }
-    for (int64_t cz = lo[2]; cz < hi[2]; ++cz)
-        for (int64_t cy = lo[1]; cy < hi[1]; ++cy)
+    int finest = -1;
+    for (int64_t cz = lo[2]; cz < hi[2]; ++cz) {
+        const size_t z = static_cast<size_t>(cz - lo[2]);
+        if (outside[2][z]) continue;
+        for (int64_t cy = lo[1]; cy < hi[1]; ++cy) {
+            const size_t y = static_cast<size_t>(cy - lo[1]);
+            if (outside[1][y]) continue;
+            const bool innerZY = within[2][z] && within[1][y];
             for (int64_t cx = lo[0]; cx < hi[0]; ++cx) {
-                const Box cell =
-                    intersection(Box{{cx * cs, cy * cs, cz * cs}, {cs, cs, cs}}, extent);
-                if (!intersects(cell, outer) || (inner && inside(cell, *inner))) continue;
+                const size_t x = static_cast<size_t>(cx - lo[0]);
+                if (outside[0][x] || (innerZY && within[0][x])) continue;
                 const Tile* tile = volume.cellTile(volume.cellIndex(cx, cy, cz));
                 if (tile && (finest < 0 || tile->shift < finest)) finest = tile->shift;
                 if (finest == 0) return 0;
             }
+        }
+    }
     return std::max(finest, 0);
 }
 
@@ -559,8 +575,18 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             }
         }
         if (occlude && !empty && i < L) {
+            // Only the parts inside read what this one lets through, at their rays: within
+            // the rays meeting the next box inward (widened by the few pixels a render's
+            // window of rays reaches past them).
+            constexpr int kMargin = 4;
+            const PixelWindow next = sw.raysMeeting(samples_[p + 1]);
+            const int x0 = std::max(next.x0 - kMargin, 0), x1 = std::min(next.x1 + kMargin, w);
             const Rgba* f = front_[p].pixels().data();
-            for (size_t at = 0; at < pixels; ++at) transmit_[at] *= 1.0f - f[at].a;
+            for (int v = std::max(next.y0 - kMargin, 0); v < std::min(next.y1 + kMargin, h); ++v)
+                for (size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(x0),
+                            end = static_cast<size_t>(v) * w + static_cast<size_t>(x1);
+                     at < end; ++at)
+                    transmit_[at] *= 1.0f - f[at].a;
         }
         if (!dirty[p]) continue;
         if (empty) {

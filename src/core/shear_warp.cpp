@@ -1675,6 +1675,27 @@ bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
     return marked;
 }
 
+PixelWindow ShearWarp::raysMeeting(const Box& samples) const {
+    int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
+    for (int a = 0; a < 3; ++a) {
+        const int obj = axis_[a];
+        lo[a] = std::max<int64_t>(samples.origin[obj], 0);
+        hi[a] = std::min(samples.origin[obj] + samples.size[obj], n_[a]);
+        if (lo[a] >= hi[a]) return {};
+    }
+    // Ray (u, v) samples slice k at (u + floorI[k], v + floorJ[k]); floorI and floorJ are
+    // monotonic in k, so their extremes over the box are at its first and last slice.
+    const size_t k0 = static_cast<size_t>(lo[2]), k1 = static_cast<size_t>(hi[2] - 1);
+    const int64_t u0 = lo[0] - std::max(floorI_[k0], floorI_[k1]),
+                  u1 = hi[0] - std::min(floorI_[k0], floorI_[k1]);
+    const int64_t v0 = lo[1] - std::max(floorJ_[k0], floorJ_[k1]),
+                  v1 = hi[1] - std::min(floorJ_[k0], floorJ_[k1]);
+    return {static_cast<int>(std::clamp<int64_t>(u0, 0, width_)),
+            static_cast<int>(std::clamp<int64_t>(v0, 0, height_)),
+            static_cast<int>(std::clamp<int64_t>(u1, 0, width_)),
+            static_cast<int>(std::clamp<int64_t>(v1, 0, height_))};
+}
+
 void ShearWarp::markSamplesIn(const Box& samples, RayMask& rays) const {
     int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
     for (int a = 0; a < 3; ++a) {

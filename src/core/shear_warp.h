@@ -137,6 +137,8 @@ public:
     // Only rows of `share`; returns whether it marked a ray, and sets rays.any as RayMask::add.
     bool markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops = nullptr,
                    const RowShare& share = {}) const;
+    // The bounding window of the rays with a sample in sample box `samples` (empty for none).
+    PixelWindow raysMeeting(const Box& samples) const;
     // Adds to `rays` every ray with a sample in sample box `samples` (slice by slice, so the
     // box's sheared outline, not its bounding rectangle).
     void markSamplesIn(const Box& samples, RayMask& rays) const;
