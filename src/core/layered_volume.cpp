@@ -526,31 +526,27 @@ struct CellPasses {
             with([] { return 4; });
         }
     }
+    // The min of N + 1 groups of four lanes `stride` floats apart from l (the max from h),
+    // into outL and outH.
+    template <int64_t N>
+    static void minMaxOf(const float* l, const float* h, int64_t stride, float* outL, float* outH) {
+        F4 a = F4::load(l), b = F4::load(h);
+        for (int64_t n = 1; n <= N; ++n) {
+            a = min4(F4::load(l + stride * n), a);
+            b = max4(F4::load(h + stride * n), b);
+        }
+        a.store(outL);
+        b.store(outH);
+    }
     template <int64_t P1, int64_t P2> void yz() const {
         for (int64_t z = 0; z < (4 * P2 + 1); ++z)
-            for (int64_t by = 0; by < 4; ++by) {
-                const float* rl = xl + 4 * (z * g1 + by * P1);
-                const float* rh = xh + 4 * (z * g1 + by * P1);
-                F4 l = F4::load(rl), h = F4::load(rh);
-                for (int64_t y = 1; y <= P1; ++y) {
-                    l = min4(F4::load(rl + 4 * y), l);
-                    h = max4(F4::load(rh + 4 * y), h);
-                }
-                l.store(yl + 4 * (z * 4 + by));
-                h.store(yh + 4 * (z * 4 + by));
-            }
+            for (int64_t by = 0; by < 4; ++by)
+                minMaxOf<P1>(xl + 4 * (z * g1 + by * P1), xh + 4 * (z * g1 + by * P1), 4,
+                             yl + 4 * (z * 4 + by), yh + 4 * (z * 4 + by));
         for (int64_t bz = 0; bz < 4; ++bz)
-            for (int64_t by = 0; by < 4; ++by) {
-                const float* rl = yl + 4 * (bz * P2 * 4 + by);
-                const float* rh = yh + 4 * (bz * P2 * 4 + by);
-                F4 l = F4::load(rl), h = F4::load(rh);
-                for (int64_t z = 1; z <= P2; ++z) {
-                    l = min4(F4::load(rl + 16 * z), l);
-                    h = max4(F4::load(rh + 16 * z), h);
-                }
-                l.store(lo + 4 * (bz * 4 + by));
-                h.store(hi + 4 * (bz * 4 + by));
-            }
+            for (int64_t by = 0; by < 4; ++by)
+                minMaxOf<P2>(yl + 4 * (bz * P2 * 4 + by), yh + 4 * (bz * P2 * 4 + by), 16,
+                             lo + 4 * (bz * 4 + by), hi + 4 * (bz * 4 + by));
     }
 };
 
