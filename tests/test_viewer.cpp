@@ -16,6 +16,7 @@
 
 #include <chrono>
 #include <gtest/gtest.h>
+#include <map>
 
 using namespace fovea;
 using namespace fovea::apps;
@@ -357,14 +358,20 @@ TEST(Culling, subPixelNodesComeLastAndTheFinalImageIsTheSame) {
                        deferred = f.session("defer", "mri-grey");
     plain.view.width = plain.view.height = deferred.view.width = deferred.view.height = 64;
     deferred.deferSubPixel = true; // 64 pixels over 217 mm: 3.4 mm, finer than layers 3 and 4
-    std::vector<int> levels;
+    // The stream's order is its sequences': a node resent (a viewer slow enough under load to
+    // ask again for what it had not seen) arrives again later with its own sequence.
+    std::map<uint64_t, int> levelOf;
     deferred.client.onMessage = [&](const wire::NodeEnvelope& e, std::span<const uint8_t>,
-                                    std::span<const uint8_t>) { levels.push_back(e.key.level); };
+                                    std::span<const uint8_t>) {
+        levelOf.emplace(e.sequence, e.key.level);
+    };
     ViewSession a(plain), b(deferred);
     a.start();
     b.start();
     ASSERT_TRUE(runUntil(
         {&a, &b}, [&] { return a.complete() && b.complete(); }, 30000ms));
+    std::vector<int> levels;
+    for (const auto& [sequence, level] : levelOf) levels.push_back(level);
     // Levels 2 and 3 make 2 mm and 1 mm voxels: every one of them after every coarser node.
     const auto firstFine = std::find_if(levels.begin(), levels.end(), [](int l) { return l >= 2; });
     ASSERT_NE(firstFine, levels.end());
