@@ -175,29 +175,6 @@ int finestShift(const LayeredVolume& volume, const Box& outer, const Box* inner)
     return std::max(finest, 0);
 }
 
-// The pixels of the rays set in `mask`, as a window (empty where none is set).
-PixelWindow windowOf(const RayMask& mask) {
-    PixelWindow window{mask.width, mask.height, 0, 0};
-    for (int v = 0; v < mask.height; ++v) {
-        const uint64_t* row = mask.row(v);
-        for (int64_t q = 0; q < mask.words; ++q) {
-            if (!row[q]) continue;
-            const int lo = static_cast<int>(q * 64) + __builtin_ctzll(row[q]);
-            window.x0 = std::min(window.x0, lo);
-            window.y0 = std::min(window.y0, v);
-            window.y1 = std::max(window.y1, v + 1);
-            break;
-        }
-        for (int64_t q = mask.words - 1; q >= 0; --q) {
-            if (!row[q]) continue;
-            window.x1 =
-                std::max(window.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(row[q]));
-            break;
-        }
-    }
-    return window;
-}
-
 PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
     if (a.empty()) return b;
     if (b.empty()) return a;
@@ -266,7 +243,7 @@ void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
         }
     }
     // The part's pixels lie in its outer box's projection: outside it, nothing to fill.
-    fill.reach = windowOf(pathOuter_);
+    fill.reach = pathOuter_.window();
     fill.made = true;
 }
 
@@ -535,7 +512,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 PixelWindow fill{0, 0, w, h};
                 const int reach = (1 << lattices[p].shift) - 1;
                 if (track) {
-                    fill = unite(windowOf(frontRaysChanged_), windowOf(backRaysChanged_));
+                    fill = unite(frontRaysChanged_.window(), backRaysChanged_.window());
                     fill = fill.empty() ? PixelWindow{}
                                         : PixelWindow{fill.x0 - reach, fill.y0 - reach,
                                                       fill.x1 + reach, fill.y1 + reach};
@@ -683,7 +660,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     }
     // Only the pixels this update may have changed are composed again (a coarse part's rays
     // lie all over the image, so their window is most of it).
-    const PixelWindow window = windowOf(changedPixels_);
+    const PixelWindow window = changedPixels_.window();
     if (window.empty()) return image_;
     auto composeChanged = [&](const RowShare& share) {
         share.forRows(window.y0, window.y1, [&](int64_t row) {

@@ -75,17 +75,10 @@ void addAroundRays(const RayMask& rays, int reach, RayMask& pixels) {
     const int64_t words = rays.words;
     if (reach > kMaxSpreadReach) {
         // A part this coarse has few rays: their bounding window, widened (a few more pixels).
-        int u0 = rays.width, u1 = 0, v0 = rays.height, v1 = 0;
-        for (int v = 0; v < rays.height; ++v)
-            for (int64_t q = 0; q < words; ++q)
-                if (const uint64_t m = rays.row(v)[q]) {
-                    u0 = std::min(u0, static_cast<int>(q * 64 + __builtin_ctzll(m)));
-                    u1 = std::max(u1, static_cast<int>(q * 64 + 64 - __builtin_clzll(m)));
-                    v0 = std::min(v0, v);
-                    v1 = v + 1;
-                }
-        pixels.add(int64_t{u0} - reach, int64_t{u1} + reach, int64_t{v0} - reach,
-                   int64_t{v1} + reach);
+        const PixelWindow w = rays.window();
+        if (!w.empty())
+            pixels.add(int64_t{w.x0} - reach, int64_t{w.x1} + reach, int64_t{w.y0} - reach,
+                       int64_t{w.y1} + reach);
         return;
     }
     // Bits at u >= width stay clear (the last real word is masked).

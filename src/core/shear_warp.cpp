@@ -1538,6 +1538,28 @@ void RayMask::reset(int w, int h) {
     any = false;
 }
 
+PixelWindow RayMask::window() const {
+    PixelWindow window{width, height, 0, 0};
+    for (int v = 0; v < height; ++v) {
+        const uint64_t* bitsOf = row(v);
+        for (int64_t q = 0; q < words; ++q) {
+            if (!bitsOf[q]) continue;
+            const int lo = static_cast<int>(q * 64) + __builtin_ctzll(bitsOf[q]);
+            window.x0 = std::min(window.x0, lo);
+            window.y0 = std::min(window.y0, v);
+            window.y1 = std::max(window.y1, v + 1);
+            break;
+        }
+        for (int64_t q = words - 1; q >= 0; --q) {
+            if (!bitsOf[q]) continue;
+            window.x1 =
+                std::max(window.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(bitsOf[q]));
+            break;
+        }
+    }
+    return window;
+}
+
 bool RayMask::add(int64_t u0, int64_t u1, int64_t v0, int64_t v1, const RowShare& share) {
     u0 = std::max<int64_t>(u0, 0);
     u1 = std::min<int64_t>(u1, width);

@@ -53,6 +53,8 @@ struct RayMask {
     // caller sets it from what they return).
     bool add(int64_t u0, int64_t u1, int64_t v0, int64_t v1, const RowShare& share = {});
     const uint64_t* row(int v) const { return bits.data() + static_cast<size_t>(v) * words; }
+    // The bounding window of the rays set (empty where none is).
+    PixelWindow window() const;
 };
 
 // What a progressive renderer gives a render of one part and keeps from it.
