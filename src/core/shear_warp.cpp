@@ -506,6 +506,16 @@ inline uint64_t bitsAt(const uint64_t* row, int64_t pos) {
     return r == 0 ? row[q] : (row[q] >> r) | (row[q + 1] << (64 - r));
 }
 
+// The same of a row of `words` words, zero outside it (pos may be negative or past its end).
+inline uint64_t bitsOf(const uint64_t* row, int64_t words, int64_t pos) {
+    const int64_t q = pos >> 6; // a floor, for negative pos too
+    const int r = static_cast<int>(pos & 63);
+    const uint64_t lo = q >= 0 && q < words ? row[q] : 0;
+    if (r == 0) return lo;
+    const uint64_t hi = q + 1 >= 0 && q + 1 < words ? row[q + 1] : 0;
+    return (lo >> r) | (hi << (64 - r));
+}
+
 // The bits of the word for [base, base + 64) that lie in [lo, hi).
 inline uint64_t spanBits(int64_t base, int64_t lo, int64_t hi) {
     const int64_t a = std::max<int64_t>(lo - base, 0), b = std::min<int64_t>(hi - base, 64);
@@ -554,7 +564,11 @@ template <class Cell> struct FastRow {
     const Cell* cellsA = nullptr;
     const Cell* cellsB = nullptr;
     int64_t fullA = 0, fullB = 0, fsi = 1;
-    int64_t ahead = 0; // the next slice in traversal order, in values (k stride)
+    // Where a row is contiguous, its next slice's rows are prefetched: values from here to
+    // there (the next slice in traversal order), or 0.
+    int64_t ahead = 0;
+    // Four lanes of columns where a row is contiguous and a word holds a cell's columns.
+    bool fourLanes = false;
     int cs = 0;
     int64_t ni = 0;
     float fracI = 0, fracJ = 0;
@@ -569,6 +583,7 @@ template <class Cell> struct FastRow {
     Rgba* b = nullptr;
     uint64_t* go = nullptr;
     uint64_t* met = nullptr;
+    int64_t goWords = 0;
     const float* stopRow = nullptr;
     float stopAlpha = 1;
     bool terminate = false;
@@ -582,8 +597,11 @@ template <class Cell> struct FastRow {
 };
 
 // The samples of rays [wa, wb) but [ia, ib) of the row still going, in visible bricks
-// (`visible`, bit i + visibleOff), that lie in full cells; the bits of those left for the general
-// path go to rest (per word, from u0), and it returns whether there are any.
+// (`visible`, bit i + visibleOff for column i), that lie in full cells. It walks the rays by the
+// voxel column i they sample (ray u = i − fi), 64 columns a word: a word then holds whole cells
+// (sides of at most 64 divide 64), so a cell's bits are a shift and a mask, not a search across ray
+// words. The bits of the samples left for the general path go to rest (per word of rays, from u0),
+// and it returns whether there are any.
 template <bool kShade, bool kPerRay, class Cell>
 bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t ib,
              const uint64_t* visible, int64_t visibleOff, int64_t fi, uint64_t* rest,
@@ -594,6 +612,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     const int64_t fullA = a.fullA, fullB = a.fullB, fsi = a.fsi, ni = a.ni, u0 = a.u0;
     const int cs = a.cs;
     const int64_t cside = int64_t{1} << cs;
+    const uint64_t cellMask = cs >= 6 ? ~uint64_t{0} : (uint64_t{1} << cside) - 1;
     const float fracI = a.fracI, fracJ = a.fracJ, stopAlpha = a.stopAlpha;
     const bool nearI = a.nearI, nearJ = a.nearJ, terminate = a.terminate;
     // The row of the nearest normals (j0's or j1's) is the same for every cell of the call.
@@ -607,141 +626,130 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     Rgba* const b = kPerRay ? a.b : nullptr;
     uint64_t* const go = a.go;
     uint64_t* const met = a.met;
+    const int64_t goWords = a.goWords;
     const float* const stopRow = a.stopRow;
     int32_t* const stopsRow = a.stopsRow;
     const int32_t t = a.t;
     const float* const transmitRow = a.transmitRow;
     uint64_t* const cutRow = a.cutRow;
     const int64_t nearOff = nearI ? 1 : 0;
-    // Four lanes of columns (below) where a row is contiguous and a word holds a cell's columns.
-    const bool fourLanes = fsi == 1 && cs >= 2 && cs <= 6;
-    // Where a row is contiguous, its next slice's rows are prefetched (`ahead`: values from here
-    // to there).
-    const int64_t ahead = fsi == 1 ? a.ahead : 0;
+    const bool fourLanes = a.fourLanes;
+    const int64_t ahead = a.ahead;
     (void)fourLanes;
+    // Rays [wa, wb) sample columns [ca, cb); those of [ia, ib) are the inner box's.
+    const int64_t colA = wa + fi, colB = wb + fi, innerA = ia + fi, innerB = ib + fi;
     int64_t samples = 0, steps = 0;
     bool anyRest = false;
-    for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
-        // Most words of a row are done (their rays opaque) a few slices into the head.
-        uint64_t m = go[q];
-        if (!m) {
-            rest[q] = 0;
-            continue;
-        }
-        const int64_t base = u0 + 64 * q;
-        m &= spanBits(base, wa, wb);
-        if (ia < ib) m &= ~spanBits(base, ia, ib);
-        if (m) m &= bitsAt(visible, base + visibleOff);
-        uint64_t left = 0;
-        // One sample of ray base + bitNo from its four values and its nearest normal.
-        // Composites bin `bin` into ray base + bitNo.
-        auto composite = [&](int bitNo, int bin, const uint16_t* normalAt) {
-            const int64_t u = base + bitNo;
-            Rgba& acc = b && (met[q] >> bitNo & 1) ? b[u] : f[u];
-            float alpha;
-            if constexpr (kShade) {
-                const unsigned normal = normalAt ? *normalAt : 0u;
+    // Done with this part (renderRows' stopRay): ray u, at bit u − u0 of the row's words.
+    auto stopRay = [&](int64_t u) {
+        const int64_t at = u - u0;
+        go[at >> 6] &= ~(uint64_t{1} << (at & 63));
+        met[at >> 6] |= uint64_t{1} << (at & 63);
+        if (stopsRow) stopsRow[u] = t;
+        if (cutRow && transmitRow && transmitRow[u] < 1.0f)
+            cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+    };
+    // Composites bin `bin`, lit by the normal at normalAt, into ray u.
+    auto composite = [&](int64_t u, int bin, const uint16_t* normalAt) {
+        const int64_t at = u - u0;
+        Rgba& acc = b && (met[at >> 6] >> (at & 63) & 1) ? b[u] : f[u];
+        float alpha;
+        if constexpr (kShade) {
+            const unsigned normal = normalAt ? *normalAt : 0u;
 #if defined(__SSE2__)
-                // The lines below, the colour's three channels at once (min(e.a, x) is
-                // std::min(x, e.a), and alpha is kept as it is). A transparent sample is lit and
-                // composited too (its entry is 0 and stays 0, so the pixel does not move): no
-                // branch on the data, which no predictor would guess.
-                const __m128 el = litEntry(_mm_loadu_ps(&entries[bin].r), shadeTable, normal);
-                const __m128 av = overAcc(_mm_loadu_ps(&acc.r), el);
-                _mm_storeu_ps(&acc.r, av);
-                steps += opaque[bin];
-                alpha = _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
+            // The lines below, the colour's three channels at once (min(e.a, x) is
+            // std::min(x, e.a), and alpha is kept as it is). A transparent sample is lit and
+            // composited too (its entry is 0 and stays 0, so the pixel does not move): no
+            // branch on the data, which no predictor would guess.
+            const __m128 el = litEntry(_mm_loadu_ps(&entries[bin].r), shadeTable, normal);
+            const __m128 av = overAcc(_mm_loadu_ps(&acc.r), el);
+            _mm_storeu_ps(&acc.r, av);
+            steps += opaque[bin];
+            alpha = _mm_cvtss_f32(_mm_shuffle_ps(av, av, _MM_SHUFFLE(3, 3, 3, 3)));
 #else
-                if (!opaque[bin]) return;
-                Rgba e = entries[bin];
-                const float d = shadeTable[kShadeStride * normal],
-                            sp = shadeTable[kShadeStride * normal + 1] * e.a;
-                e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
-                     std::min(e.b * d + sp, e.a), e.a};
-                ++steps;
-                const float tr = 1.0f - acc.a;
-                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
-                alpha = acc.a;
+            if (!opaque[bin]) return;
+            Rgba e = entries[bin];
+            const float d = shadeTable[kShadeStride * normal],
+                        sp = shadeTable[kShadeStride * normal + 1] * e.a;
+            e = {std::min(e.r * d + sp, e.a), std::min(e.g * d + sp, e.a),
+                 std::min(e.b * d + sp, e.a), e.a};
+            ++steps;
+            const float tr = 1.0f - acc.a;
+            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+            alpha = acc.a;
 #endif
-            } else {
-                (void)normalAt;
-                const Rgba& e = entries[bin];
-                steps += opaque[bin];
-                const float tr = 1.0f - acc.a;
-                acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
-                alpha = acc.a;
-            }
-            if (terminate && alpha >= (kPerRay ? stopRow[u - u0] : stopAlpha)) {
-                // Done with this part (renderRows' stopRay).
-                go[q] &= ~(uint64_t{1} << bitNo);
-                met[q] |= uint64_t{1} << bitNo;
-                if (stopsRow) stopsRow[u] = t;
-                if (cutRow && transmitRow && transmitRow[u] < 1.0f)
-                    cutRow[u >> 6] |= uint64_t{1} << (u & 63);
-            }
-        };
+        } else {
+            (void)normalAt;
+            const Rgba& e = entries[bin];
+            steps += opaque[bin];
+            const float tr = 1.0f - acc.a;
+            acc = {acc.r + tr * e.r, acc.g + tr * e.g, acc.b + tr * e.b, acc.a + tr * e.a};
+            alpha = acc.a;
+        }
+        if (terminate && alpha >= (kPerRay ? stopRow[at] : stopAlpha)) stopRay(u);
+    };
 #if defined(__SSE2__)
-        // Four samples of rays base + bitNo0 ... + 3, all going into the front image with the
-        // one threshold (no per-ray ones): bins `bins4`, nearest normals from `normals4`. Each
-        // ray composites as composite() does (the same operations, so the same pixels); only the
-        // threshold test is the four rays' at once, one branch rather than four.
-        auto compositeFour = [&](int bitNo0, const int32_t* bins4, const uint16_t* normals4) {
-            Rgba* const px = f + base + bitNo0;
-            uint64_t codes = 0;
-            if constexpr (kShade) __builtin_memcpy(&codes, normals4, sizeof codes);
-            __m128 av[4];
-            for (int l = 0; l < 4; ++l) {
-                const int bin = bins4[l];
-                __m128 el = _mm_loadu_ps(&entries[bin].r);
-                if constexpr (kShade)
-                    el = litEntry(el, shadeTable, static_cast<unsigned>(codes >> 16 * l & 0xffff));
-                av[l] = overAcc(_mm_loadu_ps(&px[l].r), el);
-                _mm_storeu_ps(&px[l].r, av[l]);
-                steps += opaque[bin];
-            }
-            if (!terminate) return;
-            const __m128 alphas =
-                _mm_movehl_ps(_mm_unpackhi_ps(av[2], av[3]), _mm_unpackhi_ps(av[0], av[1]));
-            for (int stop = _mm_movemask_ps(_mm_cmpge_ps(alphas, _mm_set1_ps(stopAlpha))); stop;
-                 stop &= stop - 1) {
-                const int bitNo = bitNo0 + lowestBit(static_cast<uint64_t>(stop));
-                const int64_t u = base + bitNo;
-                go[q] &= ~(uint64_t{1} << bitNo);
-                met[q] |= uint64_t{1} << bitNo;
-                if (stopsRow) stopsRow[u] = t;
-                if (cutRow && transmitRow && transmitRow[u] < 1.0f)
-                    cutRow[u >> 6] |= uint64_t{1} << (u & 63);
-            }
-        };
+    // Four samples of rays u ... u + 3, all going into the front image with the one threshold
+    // (no per-ray ones): bins `bins4`, nearest normals from `normals4`. Each ray composites as
+    // composite() does (the same operations, so the same pixels); only the threshold test is the
+    // four rays' at once, one branch rather than four.
+    auto compositeFour = [&](int64_t u, const int32_t* bins4, const uint16_t* normals4) {
+        Rgba* const px = f + u;
+        uint64_t codes = 0;
+        if constexpr (kShade) __builtin_memcpy(&codes, normals4, sizeof codes);
+        __m128 av[4];
+        for (int l = 0; l < 4; ++l) {
+            const int bin = bins4[l];
+            __m128 el = _mm_loadu_ps(&entries[bin].r);
+            if constexpr (kShade)
+                el = litEntry(el, shadeTable, static_cast<unsigned>(codes >> 16 * l & 0xffff));
+            av[l] = overAcc(_mm_loadu_ps(&px[l].r), el);
+            _mm_storeu_ps(&px[l].r, av[l]);
+            steps += opaque[bin];
+        }
+        if (!terminate) return;
+        const __m128 alphas =
+            _mm_movehl_ps(_mm_unpackhi_ps(av[2], av[3]), _mm_unpackhi_ps(av[0], av[1]));
+        for (int stop = _mm_movemask_ps(_mm_cmpge_ps(alphas, _mm_set1_ps(stopAlpha))); stop;
+             stop &= stop - 1)
+            stopRay(u + lowestBit(static_cast<uint64_t>(stop)));
+    };
 #endif
-        // One sample from its four values.
-        auto sample = [&](int bitNo, float v00, float v10, float v01, float v11,
-                          const uint16_t* normalAt) {
-            const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
-            // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
-            // they compile to two instructions rather than two branches.
-            const int bin =
-                static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
-                                          static_cast<float>(ClassifyTable::kBins - 1)));
-            composite(bitNo, bin, normalAt);
-        };
+    // One sample of ray u from its four values.
+    auto sample = [&](int64_t u, float v00, float v10, float v01, float v11,
+                      const uint16_t* normalAt) {
+        const float val = bilinear(v00, v10, v01, v11, fracI, fracJ);
+        // ClassifyTable::binOf, its clamps written as min and max (the same bins) so that
+        // they compile to two instructions rather than two branches.
+        const int bin =
+            static_cast<int>(std::min(std::max((val - binning.lo) * binning.scale + 0.5f, 0.0f),
+                                      static_cast<float>(ClassifyTable::kBins - 1)));
+        composite(u, bin, normalAt);
+    };
+    for (int64_t w = colA >> 6; w <= (colB - 1) >> 6; ++w) {
+        const int64_t wbase = 64 * w;
+        // Most words of a row are done (their rays opaque) a few slices into the head.
+        // Ray u0 + at + b samples column wbase + b.
+        const int64_t at = wbase - fi - u0;
+        uint64_t m = bitsOf(go, goWords, at);
+        if (!m) continue;
+        m &= spanBits(wbase, colA, colB);
+        if (innerA < innerB) m &= ~spanBits(wbase, innerA, innerB);
+        if (m) m &= bitsAt(visible, wbase + visibleOff);
+        uint64_t left = 0;
         while (m) {
-            const int64_t i0 = base + lowestBit(m) + fi;
-            const int64_t ci = i0 >> cs;
-            // This cell's bits of the word.
-            const int64_t cellEnd = (ci << cs) + cside;
-            const int64_t lastBit = cellEnd - 1 - fi - base;
-            const uint64_t cellBits = lastBit >= 63 ? m : m & ((uint64_t{2} << lastBit) - 1);
-            m &= ~cellBits;
+            const int cellBit = lowestBit(m) & ~static_cast<int>(cside - 1);
+            const int64_t cellStart = wbase + cellBit;
+            const int64_t ci = cellStart >> cs;
+            // This cell's columns, bit c for column cellStart + c.
+            uint64_t columns = m >> cellBit & cellMask;
+            m &= ~(cellMask << cellBit);
             const Cell& ca = cellsA[ci];
             const Cell& cb = cellsB[ci];
             if (!ca.full || !cb.full) {
-                left |= cellBits;
+                left |= columns << cellBit;
                 continue;
             }
-            // Up to fastLast the four values are in this cell's rows; at the cell's last column
-            // in the next cell's too.
-            const int64_t fastLast = std::min(cellEnd - 2, ni - 2);
             const float* rowA = ca.vals + (ca.off + fullA);
             const float* rowB = cb.vals + (cb.off + fullB);
             const uint16_t* rowN = nullptr;
@@ -752,7 +760,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
             if (ahead) {
                 // The rows this ray row reads in the next slice are in the same cells, or next
                 // to them: asked for now, they have arrived when it gets there.
-                const int64_t x = (ci << cs) + ahead;
+                const int64_t x = cellStart + ahead;
                 __builtin_prefetch(rowA + x);
                 __builtin_prefetch(rowA + x + cside - 1);
                 if constexpr (kShade)
@@ -761,30 +769,29 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                         __builtin_prefetch(rowN + x + cside - 1);
                     }
             }
-            const int64_t fastBit = fastLast - fi - base;
-            const uint64_t run = fastBit < 0     ? 0
-                                 : fastBit >= 63 ? cellBits
-                                                 : cellBits & ((uint64_t{2} << fastBit) - 1);
+            // Up to the cell's last column but one (and the volume's) the four values are in
+            // this cell's rows; at its last column in the next cell's too.
+            const int64_t fastColumns = std::min(cside - 1, ni - 1 - cellStart);
+            const uint64_t run =
+                fastColumns <= 0 ? 0 : columns & ((uint64_t{1} << fastColumns) - 1);
+            const int64_t u = cellStart - fi; // the ray of the cell's column 0
 #if defined(__SSE2__)
             if (fourLanes && run) {
                 // Consecutive rays read consecutive voxels: the cell's columns four at a time,
                 // bilinear and bin in four lanes (the same operations per lane as sample(), and
                 // _mm_max_ps / _mm_min_ps clamp to the same bins as std::max / std::min), then
                 // each ray of the run composites its lane.
-                const int64_t cellStart = ci << cs;
-                const int64_t shift = cellStart - fi - base; // the word's bit of column 0
                 // The nearest normals from column 0 on (none: all 0, no test per sample).
                 const uint16_t* const normalRow =
                     rowN ? rowN + cellStart + nearOff : kNoNormals.data();
-                uint64_t columns = shift >= 0 ? run >> shift : run << -shift;
                 const __m128 fi4 = _mm_set1_ps(fracI), fj4 = _mm_set1_ps(fracJ);
                 const __m128 lo4 = _mm_set1_ps(binning.lo), scale4 = _mm_set1_ps(binning.scale);
                 const __m128 half4 = _mm_set1_ps(0.5f), zero4 = _mm_setzero_ps();
                 const __m128 top4 = _mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1));
-                while (columns) {
-                    const int64_t c0 = lowestBit(columns) & ~3;
-                    const uint64_t lanes = columns >> c0 & 15;
-                    columns &= ~(uint64_t{15} << c0);
+                for (uint64_t left4 = run; left4;) {
+                    const int64_t c0 = lowestBit(left4) & ~3;
+                    const uint64_t lanes = left4 >> c0 & 15;
+                    left4 &= ~(uint64_t{15} << c0);
                     const float* pa = rowA + cellStart + c0;
                     const float* pb = rowB + cellStart + c0;
                     const __m128 a0 = _mm_loadu_ps(pa), b0 = _mm_loadu_ps(pb);
@@ -807,39 +814,37 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                                     _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(x, zero4), top4)));
                     if (!kPerRay && lanes == 15) {
                         samples += 4;
-                        compositeFour(static_cast<int>(c0 + shift), bins, normalRow + c0);
+                        compositeFour(u + c0, bins, normalRow + c0);
                         continue;
                     }
                     for (uint64_t l = lanes; l; l &= l - 1) {
                         ++samples;
                         const int lane = lowestBit(l);
-                        const int bitNo = static_cast<int>(c0 + lane + shift);
-                        composite(bitNo, bins[lane], kShade ? normalRow + c0 + lane : nullptr);
+                        composite(u + c0 + lane, bins[lane],
+                                  kShade ? normalRow + c0 + lane : nullptr);
                     }
                 }
             } else
 #endif
             {
-                const int64_t xBase = (base + fi) * fsi;
-                for (uint64_t w = run; w; w &= w - 1) {
+                for (uint64_t r = run; r; r &= r - 1) {
                     // Counted here: the baseline x86-64 has no popcount instruction.
                     ++samples;
-                    const int bw = lowestBit(w);
-                    const int64_t x0 = xBase + bw * fsi, x1 = x0 + fsi;
-                    sample(bw, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
+                    const int c = lowestBit(r);
+                    const int64_t x0 = (cellStart + c) * fsi, x1 = x0 + fsi;
+                    sample(u + c, rowA[x0], rowA[x1], rowB[x0], rowB[x1],
                            kShade && rowN ? rowN + x0 + nearOff * fsi : nullptr);
                 }
             }
-            uint64_t cellLeft = cellBits & ~run;
+            uint64_t cellLeft = columns & ~run;
             if (!cellLeft) continue;
             // What is left is the cell's last column, or the volume's.
-            const int64_t border = cellEnd - 1;
-            const int64_t borderBit = border - fi - base;
-            if (border + 1 < ni && borderBit <= 63 && (cellLeft >> borderBit & 1)) {
+            const int64_t border = cellStart + cside - 1;
+            if (border + 1 < ni && (cellLeft >> (cside - 1) & 1)) {
                 const Cell& na = cellsA[ci + 1];
                 const Cell& nb = cellsB[ci + 1];
                 if (na.full && nb.full) {
-                    cellLeft &= ~(uint64_t{1} << borderBit);
+                    cellLeft &= ~(uint64_t{1} << (cside - 1));
                     ++samples;
                     const float* nextA = na.vals + (na.off + fullA);
                     const float* nextB = nb.vals + (nb.off + fullB);
@@ -853,14 +858,22 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
                             n = rowN + x0;
                         }
                     }
-                    sample(static_cast<int>(borderBit), rowA[x0], nextA[x1], rowB[x0], nextB[x1],
-                           n);
+                    sample(border - fi, rowA[x0], nextA[x1], rowB[x0], nextB[x1], n);
                 }
             }
-            left |= cellLeft;
+            left |= cellLeft << cellBit;
         }
-        rest[q] = left;
-        anyRest |= left != 0;
+        if (left) {
+            // Back to the words of rays (its bits are rays of the row, inside them), cleared
+            // first: the caller reads them only if there are any.
+            if (!anyRest)
+                for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) rest[q] = 0;
+            anyRest = true;
+            const int64_t q = at >> 6;
+            const int r = static_cast<int>(at & 63);
+            if (q >= 0) rest[q] |= left << r;
+            if (r != 0 && q + 1 < goWords) rest[q + 1] |= left >> (64 - r);
+        }
     }
     samplesOut += samples;
     stepsOut += steps;
@@ -974,7 +987,9 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
     // leaves to the general path.
     FastRow<CellRef> fast;
     fast.fsi = fsi;
-    fast.ahead = forward_ ? fsk : -fsk;
+    fast.ahead = fsi != 1 ? 0 : forward_ ? fsk : -fsk;
+    fast.fourLanes = fsi == 1 && cs >= 2 && cs <= 6;
+    assert(cs <= 6); // fastRow: a word of columns holds whole cells
     fast.cs = cs;
     fast.ni = ni;
     fast.binning = ClassifyTable::binning(vol.valueMin(), vol.valueMax());
@@ -1187,13 +1202,14 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                     fast.b = b;
                     fast.go = go;
                     fast.met = met;
+                    fast.goWords = words;
                     fast.stopRow = stopRow;
                     fast.stopsRow = stopsAll ? stopsAll + v * int64_t{width_} : nullptr;
                     fast.transmitRow = transmit ? transmit + v * int64_t{width_} : nullptr;
                     fast.cutRow =
                         cutMask ? cutMask->bits.data() + static_cast<size_t>(v) * cutMask->words
                                 : nullptr;
-                    anyRest = fastRow<kShade, kPerRay>(fast, wa, wb, ia, ib, row, fi + kMaskPad, fi,
+                    anyRest = fastRow<kShade, kPerRay>(fast, wa, wb, ia, ib, row, kMaskPad, fi,
                                                        rest, samples, steps);
                 }
                 if (!anyRest) continue;
