@@ -506,16 +506,6 @@ inline uint64_t bitsAt(const uint64_t* row, int64_t pos) {
     return r == 0 ? row[q] : (row[q] >> r) | (row[q + 1] << (64 - r));
 }
 
-// The same of a row of `words` words, zero outside it (pos may be negative or past its end).
-inline uint64_t bitsOf(const uint64_t* row, int64_t words, int64_t pos) {
-    const int64_t q = pos >> 6; // a floor, for negative pos too
-    const int r = static_cast<int>(pos & 63);
-    const uint64_t lo = q >= 0 && q < words ? row[q] : 0;
-    if (r == 0) return lo;
-    const uint64_t hi = q + 1 >= 0 && q + 1 < words ? row[q + 1] : 0;
-    return (lo >> r) | (hi << (64 - r));
-}
-
 // The bits of the word for [base, base + 64) that lie in [lo, hi).
 inline uint64_t spanBits(int64_t base, int64_t lo, int64_t hi) {
     const int64_t a = std::max<int64_t>(lo - base, 0), b = std::min<int64_t>(hi - base, 64);
@@ -731,7 +721,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
         // Most words of a row are done (their rays opaque) a few slices into the head.
         // Ray u0 + at + b samples column wbase + b.
         const int64_t at = wbase - fi - u0;
-        uint64_t m = bitsOf(go, goWords, at);
+        uint64_t m = bitsAt(go, at); // go[-1] and go[goWords] are zero words
         if (!m) continue;
         m &= spanBits(wbase, colA, colB);
         if (innerA < innerB) m &= ~spanBits(wbase, innerA, innerB);
@@ -964,7 +954,11 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
     // voxel rows of the same tiles, which keeps the reads in cache (and in the TLB).
     constexpr int kRows = kBandRows;
     const int64_t words = (u1 - u0 + 63) / 64;
-    std::vector<uint64_t> goAll(static_cast<size_t>(kRows * words)), metAll(goAll.size());
+    // Row r's going bits at goAll[1 + r·goStride ...]: a zero word before and after each row, so
+    // that fastRow reads 64 bits from any position from 64 before a row to its end unchecked.
+    const int64_t goStride = words + 1;
+    std::vector<uint64_t> goAll(static_cast<size_t>(1 + kRows * goStride));
+    std::vector<uint64_t> metAll(static_cast<size_t>(kRows * words));
     // Per ray of the band, the opacity at which what it composites now can stop: stopAlpha for
     // the ray alone, less where the parts in front (part.transmit) or its own front image already
     // let little through.
@@ -1023,7 +1017,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
         // never set going and never turned to the back image ("met"), so keep their pixels.
         bool anyRay = false;
         for (int r = 0; r < rows; ++r) {
-            uint64_t* go = goAll.data() + r * words;
+            uint64_t* go = goAll.data() + 1 + r * goStride;
             uint64_t* met = metAll.data() + r * words;
             for (int64_t q = 0; q < words; ++q) {
                 const int64_t base = u0 + 64 * q;
@@ -1087,12 +1081,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
             auto& woken = wake[static_cast<size_t>(t)];
             asleep -= static_cast<int64_t>(woken.size());
             for (const Wake& w : woken)
-                goAll[static_cast<size_t>(w.row * words) + wordOf(w.u)] |= bitOf(w.u);
+                goAll[static_cast<size_t>(1 + w.row * goStride) + wordOf(w.u)] |= bitOf(w.u);
             woken.clear();
             // Every ray of the band done or asleep: on to the slice the next one wakes at, or
             // done with the band. (A ray done in front of the inner box is not taken up there.)
             bool going = false;
-            for (int64_t q = 0; q < rows * words && !going; ++q) going = goAll[q] != 0;
+            for (int64_t q = 1; q < 1 + rows * goStride && !going; ++q) going = goAll[q] != 0;
             if (!going) {
                 if (asleep == 0) break;
                 int64_t next = t + 1;
@@ -1118,7 +1112,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
             fast.t = static_cast<int32_t>(t);
             for (int r = 0; r < rows; ++r) {
                 const int v = vb + r * rowStep;
-                uint64_t* go = goAll.data() + r * words;
+                uint64_t* go = goAll.data() + 1 + r * goStride;
                 uint64_t* met = metAll.data() + r * words;
                 const float* stopRow = stopAll.data() + r * words * 64;
                 Rgba* f = &front.at(0, v);
