@@ -1037,41 +1037,42 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
             if (!transmit && !cutRow && inner) std::fill(stop, stop + words * 64, stopAlpha);
             int32_t* stopsRow =
                 stopsAll ? stopsAll + (vb + r * rowStep) * int64_t{width_} : nullptr;
-            for (int64_t q = 0; stopsRow && q < words; ++q)
-                for (uint64_t m = go[q]; m; m &= m - 1)
-                    stopsRow[u0 + 64 * q + lowestBit(m)] = kStopsNever;
-            for (int64_t q = 0; (transmit || cutRow) && q < words; ++q)
-                for (uint64_t m = go[q]; m; m &= m - 1) {
-                    const int64_t u = u0 + 64 * q + lowestBit(m);
-                    if (cutRow) cutRow[u >> 6] &= ~(uint64_t{1} << (u & 63));
-                    const float tr =
-                        transmit ? transmit[(vb + r * rowStep) * int64_t{width_} + u] : 1.0f;
-                    if (tr >= 1.0f) {
-                        stop[u - u0] = stopAlpha;
-                    } else if (terminate && tr <= stopTransmit) {
-                        // Hidden by the parts in front: not cast, its pixels transparent.
-                        if (stopsRow) stopsRow[u] = -1;
-                        go[q] &= ~(uint64_t{1} << (u - u0 - 64 * q));
-                        met[q] |= uint64_t{1} << (u - u0 - 64 * q);
-                        if (cutRow) cutRow[u >> 6] |= uint64_t{1} << (u & 63);
-                        f[u] = Rgba{};
-                        if (b) b[u] = Rgba{};
-                    } else {
-                        stop[u - u0] = 1.0f - stopTransmit / tr;
-                    }
-                }
-            if (!rays) {
-                if (!cleared) {
-                    std::fill(f + u0, f + u1, Rgba{});
-                    if (b) std::fill(b + u0, b + u1, Rgba{});
-                }
-            } else if (!cleared) {
+            const float* transmitRow =
+                transmit ? transmit + (vb + r * rowStep) * int64_t{width_} : nullptr;
+            // Each ray redone, once: not stopped yet, its threshold (or, hidden by the parts in
+            // front, not cast: its pixels transparent) and its pixels cleared.
+            const bool clearRays = rays && !cleared;
+            if (stopsRow || transmitRow || cutRow || clearRays)
                 for (int64_t q = 0; q < words; ++q)
                     for (uint64_t m = go[q]; m; m &= m - 1) {
-                        const int64_t u = u0 + 64 * q + lowestBit(m);
-                        f[u] = Rgba{};
-                        if (b) b[u] = Rgba{};
+                        const int bit = lowestBit(m);
+                        const int64_t u = u0 + 64 * q + bit;
+                        if (stopsRow) stopsRow[u] = kStopsNever;
+                        if (transmitRow || cutRow) {
+                            if (cutRow) cutRow[u >> 6] &= ~(uint64_t{1} << (u & 63));
+                            const float tr = transmitRow ? transmitRow[u] : 1.0f;
+                            if (tr >= 1.0f) {
+                                stop[u - u0] = stopAlpha;
+                            } else if (terminate && tr <= stopTransmit) {
+                                if (stopsRow) stopsRow[u] = -1;
+                                go[q] &= ~(uint64_t{1} << bit);
+                                met[q] |= uint64_t{1} << bit;
+                                if (cutRow) cutRow[u >> 6] |= uint64_t{1} << (u & 63);
+                                f[u] = Rgba{};
+                                if (b) b[u] = Rgba{};
+                                continue;
+                            } else {
+                                stop[u - u0] = 1.0f - stopTransmit / tr;
+                            }
+                        }
+                        if (clearRays) {
+                            f[u] = Rgba{};
+                            if (b) b[u] = Rgba{};
+                        }
                     }
+            if (!rays && !cleared) {
+                std::fill(f + u0, f + u1, Rgba{});
+                if (b) std::fill(b + u0, b + u1, Rgba{});
             }
             hitLo[r] = u1;
             hitHi[r] = u0;
@@ -1181,9 +1182,12 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                     !anyFull[static_cast<size_t>((j1 >> cs) + sliceCellRows)]) {
                     for (int64_t q = (wa - u0) >> 6; q <= (wb - 1 - u0) >> 6; ++q) {
                         const int64_t base = u0 + 64 * q;
-                        uint64_t m = go[static_cast<size_t>(q)] & spanBits(base, wa, wb);
-                        if (ia < ib) m &= ~spanBits(base, ia, ib);
-                        if (m) m &= bitsAt(row, base + fi + kMaskPad);
+                        uint64_t m = go[static_cast<size_t>(q)];
+                        if (m) {
+                            m &= spanBits(base, wa, wb);
+                            if (ia < ib) m &= ~spanBits(base, ia, ib);
+                            if (m) m &= bitsAt(row, base + fi + kMaskPad);
+                        }
                         rest[q] = m;
                         anyRest |= m != 0;
                     }
@@ -1236,7 +1240,9 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                 int64_t coarseLast = -1;
                 // Its value rows for j0 and j1 (equal where both are in one coarse voxel).
                 int64_t coarseRowA = 0, coarseRowB = 0;
-                // And the bounds of a closed-form run in it but for the coarse voxel along i.
+                // And the bounds of a closed-form run in it but for the coarse voxel along i,
+                // found at its first run (most cells of a lattice row have none).
+                bool coarseBounds = false;
                 int64_t coarseILo = 0, coarseIHi = 0, coarseJLo = 0, coarseJHi = 0;
                 int64_t coarseKLo = 0, coarseKHi = 0;
                 // One fast-path sample of ray `u` (bit `bitNo` of word q) from its four values and
@@ -1266,17 +1272,7 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                                 coarseLast = std::min(cellEnd - 2, ni - 2);
                                 coarseRowA = (j0 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
                                 coarseRowB = (j1 >> ca.s) * ca.sj + (k >> ca.s) * ca.sk + ca.off;
-                                const int64_t vs = int64_t{1} << ca.s;
-                                const int64_t vj = j0 >> ca.s << ca.s, vk = k >> ca.s << ca.s;
-                                const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
-                                              ck0 = k >> cs << cs;
-                                coarseILo = std::max(ci0, O[0].lo);
-                                coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
-                                coarseJLo = std::max({vj, cj0, O[1].lo});
-                                coarseJHi =
-                                    std::min({vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
-                                coarseKLo = std::max({vk, ck0, O[2].lo});
-                                coarseKHi = std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
+                                coarseBounds = false;
                             }
                         }
                         m &= m - 1;
@@ -1319,6 +1315,21 @@ void ShearWarp::renderRows(int firstBand, int bandStep, int rowStep, int rowFirs
                                 val = c.vals[coarseRowA + xa];
                                 if constexpr (kShade)
                                     if (c.normals) normalAt = c.normals + coarseRowA + xa;
+                                if (!coarseBounds) {
+                                    coarseBounds = true;
+                                    const int64_t vs = int64_t{1} << c.s;
+                                    const int64_t vj = j0 >> c.s << c.s, vk = k >> c.s << c.s;
+                                    const int64_t ci0 = ci << cs, cj0 = j0 >> cs << cs,
+                                                  ck0 = k >> cs << cs;
+                                    coarseILo = std::max(ci0, O[0].lo);
+                                    coarseIHi = std::min({ci0 + cside - 2, ni - 2, O[0].hi - 1});
+                                    coarseJLo = std::max({vj, cj0, O[1].lo});
+                                    coarseJHi = std::min(
+                                        {vj + vs - 2, cj0 + cside - 2, nj - 2, O[1].hi - 1});
+                                    coarseKLo = std::max({vk, ck0, O[2].lo});
+                                    coarseKHi =
+                                        std::min({vk + vs - 1, ck0 + cside - 1, O[2].hi - 1});
+                                }
                                 const int64_t vi = i0 >> c.s << c.s;
                                 const int64_t ilo = std::max(vi, coarseILo);
                                 const int64_t ihi =
