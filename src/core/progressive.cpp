@@ -453,6 +453,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             // The rays cut short here that now see more of this part than when they were cast.
             RayMask& mask = masks_[p];
             const RayMask& cut = cut_[p];
+            // What the parts in front must let through for a ray to be cast (renderRows).
+            const float hidden = static_cast<float>(options_.terminationTransmittance);
             for (int v = 0; v < h; ++v) {
                 const uint64_t* c = cut.row(v);
                 uint64_t* m = mask.bits.data() + static_cast<size_t>(v) * mask.words;
@@ -460,7 +462,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     for (uint64_t bits = c[q] & ~m[q]; bits; bits &= bits - 1) {
                         const int64_t u = q * 64 + __builtin_ctzll(bits);
                         const size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(u);
-                        if (transmit_[at] > used_[p][at]) {
+                        // (A ray hidden then, not cast, and hidden still would not be cast
+                        // again: its pixels stay transparent.)
+                        const bool hiddenStill = stops_[p][at] == -1 && transmit_[at] <= hidden;
+                        if (transmit_[at] > used_[p][at] && !hiddenStill) {
                             m[q] |= uint64_t{1} << (u & 63);
                             mask.any = true;
                             dirty[p] = 1;
