@@ -573,7 +573,7 @@ template <class Cell> struct FastRow {
     Rgba* b = nullptr;
     uint64_t* go = nullptr;
     uint64_t* met = nullptr;
-    int64_t goWords = 0;
+    int64_t goWords = 0; // per row (go[-1] and go[goWords] are zero words)
     const float* stopRow = nullptr;
     float stopAlpha = 1;
     bool terminate = false;
@@ -626,7 +626,7 @@ bool fastRow(const FastRow<Cell>& a, int64_t wa, int64_t wb, int64_t ia, int64_t
     const bool fourLanes = a.fourLanes;
     const int64_t ahead = a.ahead;
     (void)fourLanes;
-    // Rays [wa, wb) sample columns [ca, cb); those of [ia, ib) are the inner box's.
+    // Rays [wa, wb) sample columns [colA, colB); those of [ia, ib) are the inner box's.
     const int64_t colA = wa + fi, colB = wb + fi, innerA = ia + fi, innerB = ib + fi;
     int64_t samples = 0, steps = 0;
     bool anyRest = false;
