@@ -28,6 +28,7 @@ test_suites = {
   'node_cache' : 'test_node_cache.cpp',
   'bricks' : 'test_bricks.cpp',
   'view_culling' : 'test_view_culling.cpp',
+  'warp' : 'test_warp.cpp',
   'cli' : 'test_cli.cpp',
 }
 foreach name, source : test_suites

@@ -105,6 +105,12 @@ public:
     const std::vector<int64_t>& visibleRowsLo() const { return visibleLo_; }
     const std::vector<int64_t>& visibleRowsHi() const { return visibleHi_; }
     bool masksUpdated() const { return masksUpdated_; }
+    // For tests: the warp's affine map, image pixel (x, y)'s centre at intermediate
+    // (u0 + ux·x + uy·y, v0 + vx·x + vy·y) (each evaluated in that order).
+    struct WarpMap {
+        double u0, ux, uy, v0, vx, vy;
+    };
+    WarpMap warpMap() const { return {wu0_, wux_, wuy_, wv0_, wvx_, wvy_}; }
 
     // Sample boxes: the samples of a part are given by their integer slice coordinates (a
     // sample at (i, j) of slice k reads i, i + 1 and j, j + 1 of that slice). Of the samples of
