@@ -1760,8 +1760,8 @@ RenderStats ShearWarp::renderAll(Image& intermediate) const {
     return renderShell(all, nullptr, intermediate, unused);
 }
 
-void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
-                         const PixelWindow* changed) const {
+void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const PixelWindow* changed,
+                         const double* columns) const {
     const int w = im.width(), h = im.height();
     auto px = [&](int64_t x, int64_t y) {
         if (x < 0 || y < 0 || x >= w || y >= h) return Rgba{};
@@ -1782,6 +1782,41 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
         first = std::max(first, static_cast<int>(std::clamp(std::floor(x0) - 1, -1.0, width)));
         last = std::min(last, static_cast<int>(std::clamp(std::ceil(x1) + 2, -1.0, width)));
     };
+    // The first x of [lo, hi) where `holds` does (hi if none), `holds` being false and then true
+    // along x: by galloping from `guess` and bisecting (a guess off by one costs two tests).
+    auto firstHolding = [](int lo, int hi, double guess, auto&& holds) {
+        const int g = guess >= lo ? (guess < hi - 1 ? static_cast<int>(guess) : hi - 1) : lo;
+        int f = lo - 1, t = hi; // holds(f) is false or f < lo; holds(t) is true or t == hi
+        if (holds(g)) {
+            t = g;
+            for (int s = 1; t - s > f; s *= 2) {
+                if (!holds(t - s)) {
+                    f = t - s;
+                    break;
+                }
+                t -= s;
+            }
+        } else {
+            f = g;
+            for (int s = 1; f + s < t; s *= 2) {
+                if (holds(f + s)) {
+                    t = f + s;
+                    break;
+                }
+                f += s;
+            }
+        }
+        while (t - f > 1) {
+            const int m = f + (t - f) / 2;
+            (holds(m) ? t : f) = m;
+        }
+        return t;
+    };
+    // Each operation of u = wu0 + wux·x + wuy·y rounds monotonically, so u (and v) is monotone
+    // in x as computed, and each bound on it holds on a run of x: the pixels inside the image,
+    // and those whose four pixels are in it, are runs found once per row, tested exactly.
+    const bool affine = std::isfinite(wu0_) && std::isfinite(wux_) && std::isfinite(wuy_) &&
+                        std::isfinite(wv0_) && std::isfinite(wvx_) && std::isfinite(wvy_);
     for (int y = y0; y < y1; ++y) {
         Rgba* dst = &out.at(0, y);
         int xFirst = 0, xLast = view_.width;
@@ -1791,6 +1826,12 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             span(wv0_ + wvy_ * y, wvx_, changed->y0 - 1, changed->y1, xFirst, xLast);
             xFirst = std::max(xFirst, 0);
         }
+        if (xFirst >= xLast) continue;
+        const double uy = wuy_ * y, vy = wvy_ * y;
+        const double* uColumns = columns;
+        const double* vColumns = columns + view_.width;
+        auto uAt = [&](int x) { return uColumns[x] + uy; };
+        auto vAt = [&](int x) { return vColumns[x] + vy; };
         // Pixel x from its intermediate cell (x0, y0r) and weights, once inside the image.
         auto pixel = [&](int x, int64_t x0, int64_t y0r, float wx, float wy) {
             Rgba a, b, c, d;
@@ -1817,50 +1858,104 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1,
             const F4 mixed = top + wy * (bottom - top);
             dst[x] = {mixed[0], mixed[1], mixed[2], mixed[3]};
         };
-        int x = xFirst;
-#if defined(__SSE2__)
-        // Two pixels' coordinates at once: the same double operations per lane as below (and
-        // inside the image u, v >= 0, so truncation is floorToInt), then each pixel as below.
-        const __m128d wu0 = _mm_set1_pd(wu0_), wux = _mm_set1_pd(wux_), wuy = _mm_set1_pd(wuy_ * y);
-        const __m128d wv0 = _mm_set1_pd(wv0_), wvx = _mm_set1_pd(wvx_), wvy = _mm_set1_pd(wvy_ * y);
-        const __m128d zero = _mm_setzero_pd(), uMax = _mm_set1_pd(w - 1), vMax = _mm_set1_pd(h - 1);
-        for (; x + 1 < xLast; x += 2) {
-            const __m128d xs = _mm_set_pd(x + 1, x);
-            const __m128d u = _mm_add_pd(_mm_add_pd(wu0, _mm_mul_pd(wux, xs)), wuy);
-            const __m128d v = _mm_add_pd(_mm_add_pd(wv0, _mm_mul_pd(wvx, xs)), wvy);
-            const int inside = _mm_movemask_pd(
-                _mm_and_pd(_mm_and_pd(_mm_cmpge_pd(u, zero), _mm_cmpge_pd(v, zero)),
-                           _mm_and_pd(_mm_cmple_pd(u, uMax), _mm_cmple_pd(v, vMax))));
-            if (!inside) {
-                dst[x] = dst[x + 1] = Rgba{};
-                continue;
-            }
-            const __m128i ui = _mm_cvttpd_epi32(u), vi = _mm_cvttpd_epi32(v);
-            alignas(16) int32_t cell[8];
-            alignas(16) float weight[8];
-            _mm_store_si128(reinterpret_cast<__m128i*>(cell), _mm_unpacklo_epi64(ui, vi));
-            _mm_store_ps(weight, _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, _mm_cvtepi32_pd(ui))),
-                                               _mm_cvtpd_ps(_mm_sub_pd(v, _mm_cvtepi32_pd(vi)))));
-            for (int l = 0; l < 2; ++l) {
-                if (inside >> l & 1)
-                    pixel(x + l, cell[l], cell[2 + l], weight[l], weight[2 + l]);
-                else
-                    dst[x + l] = Rgba{};
-            }
-        }
-#endif
-        for (; x < xLast; ++x) {
-            const double u = wu0_ + wux_ * x + wuy_ * y, v = wv0_ + wvx_ * x + wvy_ * y;
+        // Pixel x with every test: zero outside the image, zero beyond its edge.
+        auto anyPixel = [&](int x) {
+            const double u = uAt(x), v = vAt(x);
             // The intermediate image's edge is the volume's: beyond it nothing is, so no fringe
             // of half-transparent pixels fades out past the volume.
             if (!(u >= 0 && v >= 0 && u <= w - 1 && v <= h - 1)) {
                 dst[x] = Rgba{};
-                continue;
+                return;
             }
             const int64_t x0 = floorToInt(u), y0r = floorToInt(v);
             pixel(x, x0, y0r, static_cast<float>(u - static_cast<double>(x0)),
                   static_cast<float>(v - static_cast<double>(y0r)));
+        };
+        if (!affine) {
+            for (int x = xFirst; x < xLast; ++x) anyPixel(x);
+            continue;
         }
+        // Narrows [lo, hi) to the x where coordinate c(x) (c0 + cx·x roughly) meets `bound`
+        // (true where the coordinate is at or above the bound when `below` is false).
+        auto narrow = [&](int& lo, int& hi, auto&& holds, double c0, double cx, double bound,
+                          bool above) {
+            if (lo >= hi) return;
+            const bool rising = above ? cx > 0 : cx < 0; // false then true along x
+            const double guess = std::ceil((bound - c0) / cx);
+            if (rising)
+                lo = firstHolding(lo, hi, guess, holds);
+            else
+                hi = firstHolding(lo, hi, guess, [&](int x) { return !holds(x); });
+        };
+        const double u0 = wu0_ + uy, v0 = wv0_ + vy, uLast = w - 1, vLast = h - 1;
+        // Inside: 0 <= u <= w - 1 and 0 <= v <= h - 1.
+        int in0 = xFirst, in1 = xLast;
+        narrow(
+            in0, in1, [&](int x) { return uAt(x) >= 0; }, u0, wux_, 0, true);
+        narrow(
+            in0, in1, [&](int x) { return uAt(x) <= uLast; }, u0, wux_, uLast, false);
+        narrow(
+            in0, in1, [&](int x) { return vAt(x) >= 0; }, v0, wvx_, 0, true);
+        narrow(
+            in0, in1, [&](int x) { return vAt(x) <= vLast; }, v0, wvx_, vLast, false);
+        // Of those, the ones whose four pixels lie in the image: u < w - 1 and v < h - 1.
+        int full0 = in0, full1 = in1;
+        narrow(
+            full0, full1, [&](int x) { return uAt(x) < uLast; }, u0, wux_, uLast, false);
+        narrow(
+            full0, full1, [&](int x) { return vAt(x) < vLast; }, v0, wvx_, vLast, false);
+        if (in0 >= in1) in0 = in1 = xLast;
+        if (full0 >= full1) full0 = full1 = in1;
+        std::fill(dst + xFirst, dst + in0, Rgba{});
+        for (int x = in0; x < full0; ++x) anyPixel(x);
+        int x = full0;
+#if defined(__SSE2__)
+        // Two pixels at once: u, v by the same double operation per lane as uAt, vAt (and
+        // u, v >= 0, so truncation is floor); then each pixel's lerps as `pixel`'s, in the same
+        // order per channel, on four pixels read without tests.
+        const Rgba* base = im.pixels().data();
+        const __m128d wuy = _mm_set1_pd(uy), wvy = _mm_set1_pd(vy), rowLength = _mm_set1_pd(w);
+        auto lerp = [&](const Rgba* p, __m128 wx, __m128 wy) {
+            const float* f = &p->r;
+            const __m128 a = _mm_loadu_ps(f), b = _mm_loadu_ps(f + 4);
+            const __m128 c = _mm_loadu_ps(f + 4 * static_cast<ptrdiff_t>(w)),
+                         d = _mm_loadu_ps(f + 4 * static_cast<ptrdiff_t>(w) + 4);
+            const __m128 top = _mm_add_ps(a, _mm_mul_ps(wx, _mm_sub_ps(b, a)));
+            const __m128 bottom = _mm_add_ps(c, _mm_mul_ps(wx, _mm_sub_ps(d, c)));
+            return _mm_add_ps(top, _mm_mul_ps(wy, _mm_sub_ps(bottom, top)));
+        };
+        // Lane `lane` in all four (pshufd: it writes a register of its own, so no copy).
+        auto broadcast = [](__m128 v, int lane) {
+            const __m128i i = _mm_castps_si128(v);
+            switch (lane) {
+            case 0:
+                return _mm_castsi128_ps(_mm_shuffle_epi32(i, 0x00));
+            case 1:
+                return _mm_castsi128_ps(_mm_shuffle_epi32(i, 0x55));
+            case 2:
+                return _mm_castsi128_ps(_mm_shuffle_epi32(i, 0xaa));
+            default:
+                return _mm_castsi128_ps(_mm_shuffle_epi32(i, 0xff));
+            }
+        };
+        for (; x + 1 < full1; x += 2) {
+            const __m128d u = _mm_add_pd(_mm_loadu_pd(uColumns + x), wuy);
+            const __m128d v = _mm_add_pd(_mm_loadu_pd(vColumns + x), wvy);
+            const __m128d uf = _mm_cvtepi32_pd(_mm_cvttpd_epi32(u)),
+                          vf = _mm_cvtepi32_pd(_mm_cvttpd_epi32(v));
+            // (wx0, wx1, wy0, wy1), and each pixel's index v0·w + u0 (exact in a double).
+            const __m128 weights =
+                _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, uf)), _mm_cvtpd_ps(_mm_sub_pd(v, vf)));
+            const __m128i index = _mm_cvttpd_epi32(_mm_add_pd(_mm_mul_pd(vf, rowLength), uf));
+            const Rgba* p0 = base + _mm_cvtsi128_si32(index);
+            const Rgba* p1 = base + _mm_cvtsi128_si32(_mm_shuffle_epi32(index, 1));
+            _mm_storeu_ps(&dst[x].r, lerp(p0, broadcast(weights, 0), broadcast(weights, 2)));
+            _mm_storeu_ps(&dst[x + 1].r, lerp(p1, broadcast(weights, 1), broadcast(weights, 3)));
+        }
+#endif
+        for (; x < full1; ++x) anyPixel(x);
+        for (x = full1; x < in1; ++x) anyPixel(x);
+        std::fill(dst + in1, dst + xLast, Rgba{});
     }
 }
 
@@ -1870,15 +1965,26 @@ void ShearWarp::warp(const Image& im, Image& out, const PixelWindow* changed) co
         changed = nullptr;
     }
     if (changed && changed->empty()) return;
+    // Per image column x, wu0 + wux·x and then wv0 + wvx·x: the part of u and v that every row
+    // shares, so a row adds only its wuy·y, wvy·y (the same operations in the same order as
+    // evaluating each pixel's u and v whole). Kept per thread: frames reuse it.
+    thread_local std::vector<double> columns;
+    const int width = view_.width;
+    columns.resize(2 * static_cast<size_t>(width));
+    for (int x = 0; x < width; ++x) {
+        columns[static_cast<size_t>(x)] = wu0_ + wux_ * x;
+        columns[static_cast<size_t>(width + x)] = wv0_ + wvx_ * x;
+    }
+    const double* shared = columns.data(); // a lambda on another thread would see its own
     const int threads = std::clamp(options_.threads, 1, 64);
     if (threads == 1 || view_.height < 2 * threads) {
-        warpRows(im, out, 0, view_.height, changed);
+        warpRows(im, out, 0, view_.height, changed, shared);
         return;
     }
     // Interleaved bands: the pixels a changed window redoes gather in a few rows.
     onThreads(threads, [&](int t) {
         RowShare{t, threads}.forRuns(0, view_.height, [&](int64_t y0, int64_t y1) {
-            warpRows(im, out, static_cast<int>(y0), static_cast<int>(y1), changed);
+            warpRows(im, out, static_cast<int>(y0), static_cast<int>(y1), changed, shared);
         });
     });
 }

@@ -166,8 +166,10 @@ private:
     void renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
                     const Box& outer, const Box* inner, Image& front, Image& back,
                     const PartRender& part, bool cleared, RenderStats& stats) const;
-    void warpRows(const Image& intermediate, Image& out, int y0, int y1,
-                  const PixelWindow* changed) const;
+    // Rows [y0, y1) of warp(); `columns`: per image column x, wu0 + wux·x, then per x,
+    // wv0 + wvx·x (what every row shares).
+    void warpRows(const Image& intermediate, Image& out, int y0, int y1, const PixelWindow* changed,
+                  const double* columns) const;
 
     const LayeredVolume& volume_;
     std::shared_ptr<const ClassifyTable> tableRef_; // shared between frames alike
