@@ -1875,35 +1875,44 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
             for (int x = xFirst; x < xLast; ++x) anyPixel(x);
             continue;
         }
-        // Narrows [lo, hi) to the x where coordinate c(x) (c0 + cx·x roughly) meets `bound`
-        // (true where the coordinate is at or above the bound when `below` is false).
-        auto narrow = [&](int& lo, int& hi, auto&& holds, double c0, double cx, double bound,
-                          bool above) {
-            if (lo >= hi) return;
-            const bool rising = above ? cx > 0 : cx < 0; // false then true along x
-            const double guess = std::ceil((bound - c0) / cx);
-            if (rising)
-                lo = firstHolding(lo, hi, guess, holds);
-            else
-                hi = firstHolding(lo, hi, guess, [&](int x) { return !holds(x); });
+        const double uLast = w - 1, vLast = h - 1;
+        // Whether pixel x's four pixels lie in the image: 0 <= u < w - 1, 0 <= v < h - 1.
+        auto whole = [&](int x) {
+            const double u = uAt(x), v = vAt(x);
+            return u >= 0 && v >= 0 && u < uLast && v < vLast;
         };
-        const double u0 = wu0_ + uy, v0 = wv0_ + vy, uLast = w - 1, vLast = h - 1;
-        // Inside: 0 <= u <= w - 1 and 0 <= v <= h - 1.
-        int in0 = xFirst, in1 = xLast;
-        narrow(
-            in0, in1, [&](int x) { return uAt(x) >= 0; }, u0, wux_, 0, true);
-        narrow(
-            in0, in1, [&](int x) { return uAt(x) <= uLast; }, u0, wux_, uLast, false);
-        narrow(
-            in0, in1, [&](int x) { return vAt(x) >= 0; }, v0, wvx_, 0, true);
-        narrow(
-            in0, in1, [&](int x) { return vAt(x) <= vLast; }, v0, wvx_, vLast, false);
-        // Of those, the ones whose four pixels lie in the image: u < w - 1 and v < h - 1.
-        int full0 = in0, full1 = in1;
-        narrow(
-            full0, full1, [&](int x) { return uAt(x) < uLast; }, u0, wux_, uLast, false);
-        narrow(
-            full0, full1, [&](int x) { return vAt(x) < vLast; }, v0, wvx_, vLast, false);
+        int in0 = xFirst, in1 = xLast, full0 = xFirst, full1 = xLast;
+        // Those pixels are a run too: with both ends in it, so is every pixel (most rows).
+        if (!whole(xFirst) || !whole(xLast - 1)) {
+            // Narrows [lo, hi) to the x where coordinate c (columns[x] + cy, about
+            // columns[0] + cy + cx·x) is at least, at most or below `bound`.
+            enum class Bound { atLeast, atMost, below };
+            auto narrow = [&](int& lo, int& hi, const double* cols, double cy, double cx,
+                              double bound, Bound kind) {
+                if (lo >= hi) return;
+                auto holds = [&](int x) {
+                    const double c = cols[x] + cy;
+                    return kind == Bound::atLeast
+                               ? c >= bound
+                               : (kind == Bound::atMost ? c <= bound : c < bound);
+                };
+                const bool rising = kind == Bound::atLeast ? cx > 0 : cx < 0; // false, then true
+                const double guess = std::ceil((bound - (cols[0] + cy)) / cx);
+                if (rising)
+                    lo = firstHolding(lo, hi, guess, holds);
+                else
+                    hi = firstHolding(lo, hi, guess, [&](int x) { return !holds(x); });
+            };
+            // Inside: 0 <= u <= w - 1 and 0 <= v <= h - 1.
+            narrow(in0, in1, uColumns, uy, wux_, 0, Bound::atLeast);
+            narrow(in0, in1, uColumns, uy, wux_, uLast, Bound::atMost);
+            narrow(in0, in1, vColumns, vy, wvx_, 0, Bound::atLeast);
+            narrow(in0, in1, vColumns, vy, wvx_, vLast, Bound::atMost);
+            // Of those, the ones whose four pixels lie in the image: u < w - 1 and v < h - 1.
+            full0 = in0, full1 = in1;
+            narrow(full0, full1, uColumns, uy, wux_, uLast, Bound::below);
+            narrow(full0, full1, vColumns, vy, wvx_, vLast, Bound::below);
+        }
         if (in0 >= in1) in0 = in1 = xLast;
         if (full0 >= full1) full0 = full1 = in1;
         std::fill(dst + xFirst, dst + in0, Rgba{});
@@ -1923,6 +1932,15 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
             const __m128 top = _mm_add_ps(a, _mm_mul_ps(wx, _mm_sub_ps(b, a)));
             const __m128 bottom = _mm_add_ps(c, _mm_mul_ps(wx, _mm_sub_ps(d, c)));
             return _mm_add_ps(top, _mm_mul_ps(wy, _mm_sub_ps(bottom, top)));
+        };
+        // The low lane, a whole number, as an index (straight into a 64-bit register where
+        // there are such).
+        auto toIndex = [](__m128d d) -> ptrdiff_t {
+#if defined(__x86_64__)
+            return _mm_cvttsd_si64(d);
+#else
+            return _mm_cvttsd_si32(d);
+#endif
         };
         // Lane `lane` in all four (pshufd: it writes a register of its own, so no copy).
         auto broadcast = [](__m128 v, int lane) {
@@ -1946,9 +1964,9 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
             // (wx0, wx1, wy0, wy1), and each pixel's index v0·w + u0 (exact in a double).
             const __m128 weights =
                 _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, uf)), _mm_cvtpd_ps(_mm_sub_pd(v, vf)));
-            const __m128i index = _mm_cvttpd_epi32(_mm_add_pd(_mm_mul_pd(vf, rowLength), uf));
-            const Rgba* p0 = base + _mm_cvtsi128_si32(index);
-            const Rgba* p1 = base + _mm_cvtsi128_si32(_mm_shuffle_epi32(index, 1));
+            const __m128d index = _mm_add_pd(_mm_mul_pd(vf, rowLength), uf);
+            const Rgba* p0 = base + toIndex(index);
+            const Rgba* p1 = base + toIndex(_mm_unpackhi_pd(index, index));
             _mm_storeu_ps(&dst[x].r, lerp(p0, broadcast(weights, 0), broadcast(weights, 2)));
             _mm_storeu_ps(&dst[x + 1].r, lerp(p1, broadcast(weights, 1), broadcast(weights, 3)));
         }
