@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <gtest/gtest.h>
 #include <random>
@@ -157,6 +158,12 @@ Image randomImage(int w, int h, uint32_t seed) {
     return im;
 }
 
+std::string toString(const Rgba& p) {
+    char text[128];
+    std::snprintf(text, sizeof text, "(%a, %a, %a, %a)", p.r, p.g, p.b, p.a);
+    return text;
+}
+
 // Where the two images' floats differ, bit for bit ("" when they do not).
 std::string firstDifference(const Image& got, const Image& want) {
     if (got.width() != want.width() || got.height() != want.height())
@@ -164,14 +171,9 @@ std::string firstDifference(const Image& got, const Image& want) {
                " against " + std::to_string(want.width()) + "x" + std::to_string(want.height());
     for (int y = 0; y < got.height(); ++y)
         for (int x = 0; x < got.width(); ++x)
-            if (std::memcmp(&got.at(x, y), &want.at(x, y), sizeof(Rgba)) != 0) {
-                const Rgba &g = got.at(x, y), &e = want.at(x, y);
+            if (std::memcmp(&got.at(x, y), &want.at(x, y), sizeof(Rgba)) != 0)
                 return "pixel (" + std::to_string(x) + ", " + std::to_string(y) +
-                       "): " + std::to_string(g.r) + " " + std::to_string(g.g) + " " +
-                       std::to_string(g.b) + " " + std::to_string(g.a) + " against " +
-                       std::to_string(e.r) + " " + std::to_string(e.g) + " " + std::to_string(e.b) +
-                       " " + std::to_string(e.a);
-            }
+                       "): " + toString(got.at(x, y)) + " against " + toString(want.at(x, y));
     return "";
 }
 
