@@ -65,6 +65,10 @@ if benchmark_dep.found()
   bench_progressive = executable('bench_progressive', 'bench_progressive.cpp', 'test_util.cpp',
     dependencies : [core_dep, benchmark_dep])
   benchmark('progressive', bench_progressive, env : test_env, timeout : 600)
+  # The 2D warp beside its plain reference (warp_reference.h), alternately in one run.
+  bench_warp = executable('bench_warp', 'bench_warp.cpp', 'test_util.cpp',
+    dependencies : [core_dep, benchmark_dep])
+  benchmark('warp', bench_warp, env : test_env, timeout : 600)
   # The server and clients over loopback tcp, beside plain ZeroMQ PUB/SUB of the same messages.
   bench_transport = executable('bench_transport', 'bench_transport.cpp', 'test_util.cpp',
     dependencies : [transport_dep, benchmark_dep])
