@@ -147,6 +147,44 @@ TEST(Warp, isTheReferenceBitForBitOverViewsWindowsAndThreads) {
             }
 }
 
+TEST(Warp, isTheReferenceBitForBitOnRandomAndAxisViews) {
+    // Seeded random views, sizes and zooms, and the axis views (where a coefficient of the map
+    // is exactly zero, so u or v is constant along a row, and the map is often exact).
+    std::mt19937 rng(2024);
+    std::uniform_real_distribution<double> yaw(-180, 180), pitch(-90, 90), zoom(0.3, 4);
+    std::uniform_int_distribution<int> side(1, 48), dim(1, 24);
+    struct Case {
+        double yaw, pitch, zoom;
+        int width, height;
+        Dims dims;
+    };
+    std::vector<Case> cases;
+    for (const double y : {0.0, 90.0, 180.0, -90.0, 270.0})
+        for (const double p : {0.0, 90.0, -90.0, 45.0})
+            cases.push_back({y, p, 1, 31, 26, {12, 10, 8}});
+    for (int i = 0; i < 150; ++i)
+        cases.push_back({yaw(rng),
+                         pitch(rng),
+                         zoom(rng),
+                         side(rng),
+                         side(rng),
+                         {dim(rng), dim(rng), dim(rng)}});
+    uint32_t seed = 100;
+    for (const Case& c : cases) {
+        View view = makeView(c.yaw, c.pitch, c.width, c.height);
+        view.zoom = c.zoom;
+        const LayeredVolume volume = volumeOf(c.dims);
+        const ShearWarp sw(volume, testing::testTf(), view);
+        seed += 3;
+        const Image im = randomImage(sw.intermediateWidth(), sw.intermediateHeight(), seed);
+        expectWarpsAgree(sw, view, im, seed,
+                         "yaw " + std::to_string(c.yaw) + " pitch " + std::to_string(c.pitch) +
+                             " zoom " + std::to_string(c.zoom) + " view " +
+                             std::to_string(c.width) + "x" + std::to_string(c.height));
+        if (::testing::Test::HasFatalFailure()) return;
+    }
+}
+
 TEST(Warp, isTheReferenceBitForBitWhenMagnified) {
     // 64³ into 1024 x 1024: 16 image pixels per intermediate pixel along each axis.
     const LayeredVolume volume = volumeOf({64, 64, 64});
