@@ -1922,8 +1922,9 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
         // Two pixels at once: u, v by the same double operation per lane as uAt, vAt (and
         // u, v >= 0, so truncation is floor); then each pixel's lerps as `pixel`'s, in the same
         // order per channel, on four pixels read without tests.
-        const Rgba* base = im.pixels().data();
-        const __m128d wuy = _mm_set1_pd(uy), wvy = _mm_set1_pd(vy), rowLength = _mm_set1_pd(w);
+        const char* bytes = reinterpret_cast<const char*>(im.pixels().data());
+        const __m128d wuy = _mm_set1_pd(uy), wvy = _mm_set1_pd(vy), rowLength = _mm_set1_pd(w),
+                      pixelBytes = _mm_set1_pd(sizeof(Rgba));
         auto lerp = [&](const Rgba* p, __m128 wx, __m128 wy) {
             const float* f = &p->r;
             const __m128 a = _mm_loadu_ps(f), b = _mm_loadu_ps(f + 4);
@@ -1933,13 +1934,13 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
             const __m128 bottom = _mm_add_ps(c, _mm_mul_ps(wx, _mm_sub_ps(d, c)));
             return _mm_add_ps(top, _mm_mul_ps(wy, _mm_sub_ps(bottom, top)));
         };
-        // The low lane, a whole number, as an index (straight into a 64-bit register where
-        // there are such).
-        auto toIndex = [](__m128d d) -> ptrdiff_t {
+        // The pixel at the low lane's offset, a whole number of bytes (straight from the double
+        // into a 64-bit register where there are such).
+        auto at = [&](__m128d offset) {
 #if defined(__x86_64__)
-            return _mm_cvttsd_si64(d);
+            return reinterpret_cast<const Rgba*>(bytes + _mm_cvttsd_si64(offset));
 #else
-            return _mm_cvttsd_si32(d);
+            return reinterpret_cast<const Rgba*>(bytes + _mm_cvttsd_si32(offset));
 #endif
         };
         // Lane `lane` in all four (pshufd: it writes a register of its own, so no copy).
@@ -1961,12 +1962,13 @@ void ShearWarp::warpRows(const Image& im, Image& out, int y0, int y1, const Pixe
             const __m128d v = _mm_add_pd(_mm_loadu_pd(vColumns + x), wvy);
             const __m128d uf = _mm_cvtepi32_pd(_mm_cvttpd_epi32(u)),
                           vf = _mm_cvtepi32_pd(_mm_cvttpd_epi32(v));
-            // (wx0, wx1, wy0, wy1), and each pixel's index v0·w + u0 (exact in a double).
+            // (wx0, wx1, wy0, wy1), and each pixel's offset (v0·w + u0)·16 (exact in a double).
             const __m128 weights =
                 _mm_movelh_ps(_mm_cvtpd_ps(_mm_sub_pd(u, uf)), _mm_cvtpd_ps(_mm_sub_pd(v, vf)));
-            const __m128d index = _mm_add_pd(_mm_mul_pd(vf, rowLength), uf);
-            const Rgba* p0 = base + toIndex(index);
-            const Rgba* p1 = base + toIndex(_mm_unpackhi_pd(index, index));
+            const __m128d offset =
+                _mm_mul_pd(_mm_add_pd(_mm_mul_pd(vf, rowLength), uf), pixelBytes);
+            const Rgba* p0 = at(offset);
+            const Rgba* p1 = at(_mm_unpackhi_pd(offset, offset));
             _mm_storeu_ps(&dst[x].r, lerp(p0, broadcast(weights, 0), broadcast(weights, 2)));
             _mm_storeu_ps(&dst[x + 1].r, lerp(p1, broadcast(weights, 1), broadcast(weights, 3)));
         }
