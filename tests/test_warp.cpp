@@ -39,6 +39,13 @@ Image randomImage(int w, int h, uint32_t seed) {
             if (k == 4) p = {1e-30f * a, 3.0f, -0.0f, 1.0f}; // a tiny, a large, a negative zero
             im.at(x, y) = p;
         }
+    // Every other image: the edge pattern of readsZeroBeyondTheImageAtItsLastColumnAndRow, so
+    // that the views whose map is exact check the edge rule too.
+    if (seed % 2 == 0 && w > 1)
+        for (int y = 0; y < h; ++y) {
+            im.at(w - 1, y) = y % 2 == 0 ? Rgba{-0.0f, -0.0f, -0.0f, -0.0f} : Rgba{-1, -1, -1, -1};
+            im.at(0, y) = {-1, -1, -1, -1};
+        }
     return im;
 }
 
