@@ -105,6 +105,12 @@ public:
     const std::vector<int64_t>& visibleRowsLo() const { return visibleLo_; }
     const std::vector<int64_t>& visibleRowsHi() const { return visibleHi_; }
     bool masksUpdated() const { return masksUpdated_; }
+    // For tests: the warp's affine map, image pixel (x, y)'s centre at intermediate
+    // (u0 + ux·x + uy·y, v0 + vx·x + vy·y) (each evaluated in that order).
+    struct WarpMap {
+        double u0, ux, uy, v0, vx, vy;
+    };
+    WarpMap warpMap() const { return {wu0_, wux_, wuy_, wv0_, wvx_, wvy_}; }
 
     // Sample boxes: the samples of a part are given by their integer slice coordinates (a
     // sample at (i, j) of slice k reads i, i + 1 and j, j + 1 of that slice). Of the samples of
@@ -160,8 +166,10 @@ private:
     void renderRows(int firstBand, int bandStep, int rowStep, int rowFirst, int rowEnd,
                     const Box& outer, const Box* inner, Image& front, Image& back,
                     const PartRender& part, bool cleared, RenderStats& stats) const;
-    void warpRows(const Image& intermediate, Image& out, int y0, int y1,
-                  const PixelWindow* changed) const;
+    // Rows [y0, y1) of warp(); `columns`: per image column x, wu0 + wux·x, then per x,
+    // wv0 + wvx·x (what every row shares).
+    void warpRows(const Image& intermediate, Image& out, int y0, int y1, const PixelWindow* changed,
+                  const double* columns) const;
 
     const LayeredVolume& volume_;
     std::shared_ptr<const ClassifyTable> tableRef_; // shared between frames alike
