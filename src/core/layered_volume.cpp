@@ -5,10 +5,13 @@
 
 #include <algorithm>
 #include <atomic>
+#include <bit>
 #include <cassert>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <type_traits>
+#include <utility>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -358,6 +361,13 @@ struct F4 {
     // Lanes 0 and 2 of a, then of b: the even positions of 8 floats.
     static F4 evens(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(2, 0, 2, 0))}; }
     static F4 odds(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(3, 1, 3, 1))}; }
+    // (w1, w2, w3, x): the lanes one on, x last.
+    static F4 shiftIn(F4 w, float x) {
+        const __m128 t = _mm_move_ss(w.v, _mm_set_ss(x));
+        return {_mm_shuffle_ps(t, t, _MM_SHUFFLE(0, 3, 2, 1))};
+    }
+    // Rows a, b, c, d to columns: a = (a0, b0, c0, d0), b = (a1, b1, c1, d1), ...
+    static void transpose(F4& a, F4& b, F4& c, F4& d) { _MM_TRANSPOSE4_PS(a.v, b.v, c.v, d.v); }
     void store(float* p) const { _mm_storeu_ps(p, v); }
 };
 // w < l ? w : l per lane (minps): l stays where w is NaN.
@@ -378,6 +388,13 @@ struct F4 {
     }
     static F4 evens(F4 a, F4 b) { return {{a.v[0], a.v[2], b.v[0], b.v[2]}}; }
     static F4 odds(F4 a, F4 b) { return {{a.v[1], a.v[3], b.v[1], b.v[3]}}; }
+    static F4 shiftIn(F4 w, float x) { return {{w.v[1], w.v[2], w.v[3], x}}; }
+    static void transpose(F4& a, F4& b, F4& c, F4& d) {
+        const F4 r[4] = {a, b, c, d};
+        F4* out[4] = {&a, &b, &c, &d};
+        for (int i = 0; i < 4; ++i)
+            for (int j = 0; j < 4; ++j) out[i]->v[j] = r[j].v[i];
+    }
     void store(float* p) const { std::copy(v, v + 4, p); }
 };
 inline F4 min4(F4 w, F4 l) {
@@ -391,164 +408,285 @@ inline F4 max4(F4 w, F4 h) {
 #endif
 
 // ClassifyTable::binOf of 4 bricks' min and max, as first | last << 16, kEmptyBrick where
-// min > max (nothing held).
-inline void bins4(const float* lo, const float* hi, ClassifyTable::Binning b, uint32_t out[4]) {
+// min > max (nothing held); which of them differ from 4 bins stored.
+struct Bins4 {
 #if defined(__SSE2__)
-    const __m128 base = _mm_set1_ps(b.lo), scale = _mm_set1_ps(b.scale), half = _mm_set1_ps(0.5f);
-    const __m128 top = _mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1));
-    const __m128 l = _mm_loadu_ps(lo), h = _mm_loadu_ps(hi);
-    // (v - lo) · scale + 0.5, clamped to [0, kBins - 1], truncated: binOf's steps in order.
-    auto bin = [&](__m128 v) {
-        const __m128 f = _mm_add_ps(_mm_mul_ps(_mm_sub_ps(v, base), scale), half);
-        return _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(f, _mm_setzero_ps()), top));
-    };
-    __m128i bins = _mm_or_si128(bin(l), _mm_slli_epi32(bin(h), 16));
-    const __m128i empty = _mm_castps_si128(_mm_cmpgt_ps(l, h));
-    bins = _mm_or_si128(
-        _mm_andnot_si128(empty, bins),
-        _mm_and_si128(empty, _mm_set1_epi32(static_cast<int>(LayeredVolume::kEmptyBrick))));
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), bins);
-#else
-    for (int i = 0; i < 4; ++i)
-        out[i] = lo[i] <= hi[i] ? static_cast<uint32_t>(ClassifyTable::binOf(lo[i], b)) |
-                                      static_cast<uint32_t>(ClassifyTable::binOf(hi[i], b)) << 16
-                                : LayeredVolume::kEmptyBrick;
-#endif
-}
-
-// The box passes for a whole 16-voxel cell (4 bricks per axis), x first: every row of
-// positions (16 / 2^r + 1 of them along x) becomes its 4 bricks' min and max in one F4 each
-// (xRow), and y and z then go four bricks at a time (yz).
-// A row's 4 bricks: brick b reads positions b·p .. (b + 1)·p of w (NaN: nothing held).
-inline void xRow(const float* w, int64_t p, float* l4, float* h4) {
-    constexpr float inf = std::numeric_limits<float>::infinity();
-    F4 l = F4::all(inf), h = F4::all(-inf);
-    if (p == 1) {
-        const F4 a = F4::load(w), b = F4::load(w + 1);
-        l = min4(b, min4(a, l));
-        h = max4(b, max4(a, h));
-    } else if (p == 2) {
-        const F4 lo = F4::load(w), hi = F4::load(w + 4);
-        const F4 a = F4::evens(lo, hi), b = F4::odds(lo, hi);
-        const F4 c = F4::evens(F4::load(w + 2), F4::load(w + 6));
-        l = min4(c, min4(b, min4(a, l)));
-        h = max4(c, max4(b, max4(a, h)));
-    } else {
-        for (int64_t i = 0; i <= p; ++i) {
-            const F4 a = F4::at(w + i, p);
-            l = min4(a, l);
-            h = max4(a, h);
-        }
-    }
-    l.store(l4);
-    h.store(h4);
-}
-
-// xRow of a row whose positions 0 .. 4p - 1 are the run src[0 ..] and position 4p is `after`:
-// for p = 1 and 2 straight from the run, else through `row`.
-inline void xRun(const float* src, float after, int64_t p, float* row, float* l4, float* h4) {
-#if defined(__SSE2__)
-    constexpr float inf = std::numeric_limits<float>::infinity();
-    // (w0, w1, w2, w3) -> (w1, w2, w3, after)
-    auto shiftIn = [after](__m128 w) {
-        const __m128 t = _mm_move_ss(w, _mm_set_ss(after));
-        return _mm_shuffle_ps(t, t, _MM_SHUFFLE(0, 3, 2, 1));
-    };
-    if (p == 1) {
-        const F4 a = F4::load(src), b{shiftIn(a.v)};
-        min4(b, min4(a, F4::all(inf))).store(l4);
-        max4(b, max4(a, F4::all(-inf))).store(h4);
-        return;
-    }
-    if (p == 2) {
-        const F4 lo = F4::load(src), hi = F4::load(src + 4);
-        const F4 a = F4::evens(lo, hi), b = F4::odds(lo, hi), c{shiftIn(a.v)};
-        min4(c, min4(b, min4(a, F4::all(inf)))).store(l4);
-        max4(c, max4(b, max4(a, F4::all(-inf)))).store(h4);
-        return;
-    }
-#endif
-    std::copy(src, src + 4 * p, row);
-    row[4 * p] = after;
-    xRow(row, p, l4, h4);
-}
-
-// The 4 bricks of a row of a 16-voxel cell whose own part is a tile's row at 2^shift voxels a
-// value (src: the cell's first), the next cell's first voxel `after`: brick b reads voxels
-// 4b .. 4b + 4, values 4b >> shift .. (4b + 4) >> shift, so at most two from a coarse tile.
-inline void xOwn(const float* src, int shift, float after, float* row, float* l4, float* h4) {
-    constexpr float inf = std::numeric_limits<float>::infinity();
-    F4 a, b;
-    if (shift == 1 || shift == 2) {
-        xRun(src, after, shift == 1 ? 2 : 1, row, l4, h4);
-        return;
-    }
-    if (shift == 0) {
-        std::copy(src, src + 16, row);
-        row[16] = after;
-        xRow(row, 4, l4, h4);
-        return;
-    }
-    if (shift == 3) {
-        a = F4::of(src[0], src[0], src[1], src[1]);
-        b = F4::of(src[0], src[1], src[1], after);
-    } else { // one value over the cell
-        a = F4::all(src[0]);
-        b = F4::of(src[0], src[0], src[0], after);
-    }
-    min4(b, min4(a, F4::all(inf))).store(l4);
-    max4(b, max4(a, F4::all(-inf))).store(h4);
-}
-
-// Then along y (rows of F4, g1 per plane, p1 a brick) and z (g2 planes, p2 a brick).
-struct CellPasses {
-    int64_t g1, g2, p1, p2;
-    const float *xl, *xh; // per row (z, y): 4 floats
-    float *yl, *yh;       // per (z, by)
-    float *lo, *hi;       // per brick (bz, by, bx), x fastest
-
-    // With p1, p2 known at compile time (1, 2 or 4), the short loops unroll.
-    void yz() const {
-        const auto with = [this](auto q1) {
-            if (p2 == 1) {
-                yz<q1(), 1>();
-            } else if (p2 == 2) {
-                yz<q1(), 2>();
-            } else {
-                yz<q1(), 4>();
-            }
+    __m128 base, scale, half, top;
+    __m128i empty;
+    explicit Bins4(ClassifyTable::Binning b)
+        : base(_mm_set1_ps(b.lo)), scale(_mm_set1_ps(b.scale)), half(_mm_set1_ps(0.5f)),
+          top(_mm_set1_ps(static_cast<float>(ClassifyTable::kBins - 1))),
+          empty(_mm_set1_epi32(static_cast<int>(LayeredVolume::kEmptyBrick))) {}
+    // Bit i set where brick i's bins differ from old[i]; out: the bins.
+    unsigned operator()(const float* lo, const float* hi, const uint32_t* old,
+                        uint32_t out[4]) const {
+        const __m128 l = _mm_loadu_ps(lo), h = _mm_loadu_ps(hi);
+        // (v - lo) · scale + 0.5, clamped to [0, kBins - 1], truncated: binOf's steps in order.
+        auto bin = [&](__m128 v) {
+            const __m128 f = _mm_add_ps(_mm_mul_ps(_mm_sub_ps(v, base), scale), half);
+            return _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(f, _mm_setzero_ps()), top));
         };
-        if (p1 == 1) {
-            with([] { return 1; });
-        } else if (p1 == 2) {
-            with([] { return 2; });
-        } else {
-            with([] { return 4; });
+        __m128i bins = _mm_or_si128(bin(l), _mm_slli_epi32(bin(h), 16));
+        const __m128i none = _mm_castps_si128(_mm_cmpgt_ps(l, h));
+        bins = _mm_or_si128(_mm_andnot_si128(none, bins), _mm_and_si128(none, empty));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(out), bins);
+        const __m128i same =
+            _mm_cmpeq_epi32(bins, _mm_loadu_si128(reinterpret_cast<const __m128i*>(old)));
+        return ~static_cast<unsigned>(_mm_movemask_ps(_mm_castsi128_ps(same))) & 15u;
+    }
+#else
+    ClassifyTable::Binning b;
+    explicit Bins4(ClassifyTable::Binning binning) : b(binning) {}
+    unsigned operator()(const float* lo, const float* hi, const uint32_t* old,
+                        uint32_t out[4]) const {
+        unsigned differ = 0;
+        for (int i = 0; i < 4; ++i) {
+            out[i] = lo[i] <= hi[i]
+                         ? static_cast<uint32_t>(ClassifyTable::binOf(lo[i], b)) |
+                               static_cast<uint32_t>(ClassifyTable::binOf(hi[i], b)) << 16
+                         : LayeredVolume::kEmptyBrick;
+            differ |= out[i] != old[i] ? 1u << i : 0u;
         }
+        return differ;
     }
-    // The min of N + 1 groups of four lanes `stride` floats apart from l (the max from h),
-    // into outL and outH.
-    template <int64_t N>
-    static void minMaxOf(const float* l, const float* h, int64_t stride, float* outL, float* outH) {
-        F4 a = F4::load(l), b = F4::load(h);
-        for (int64_t n = 1; n <= N; ++n) {
-            a = min4(F4::load(l + stride * n), a);
-            b = max4(F4::load(h + stride * n), b);
-        }
-        a.store(outL);
-        b.store(outH);
-    }
-    template <int64_t P1, int64_t P2> void yz() const {
-        for (int64_t z = 0; z < (4 * P2 + 1); ++z)
-            for (int64_t by = 0; by < 4; ++by)
-                minMaxOf<P1>(xl + 4 * (z * g1 + by * P1), xh + 4 * (z * g1 + by * P1), 4,
-                             yl + 4 * (z * 4 + by), yh + 4 * (z * 4 + by));
-        for (int64_t bz = 0; bz < 4; ++bz)
-            for (int64_t by = 0; by < 4; ++by)
-                minMaxOf<P2>(yl + 4 * (bz * P2 * 4 + by), yh + 4 * (bz * P2 * 4 + by), 16,
-                             lo + 4 * (bz * 4 + by), hi + 4 * (bz * 4 + by));
-    }
+#endif
 };
+
+// The bricks of a 16-voxel cell by parts. A brick reads voxels 4b .. 4b + 4 along each axis:
+// its cell's, and for the last brick (b = 3) the next cell's first. So its box is the union of
+// up to 8 parts, one per cell read (the cell + d, d's bits x, y, z: along the axes of d the next
+// cell's first plane, along the others the cell's voxels of the brick), and each part reads one
+// tile, at the tile's own resolution (a brick of a shift-2 tile reads 2 values an axis, of a
+// shift-4 tile one), not on a grid as fine as the finest tile around. The parts whose cells one
+// tile holds are read as one: there the last brick's values run on into the next cell's.
+struct PartAxis {
+    int64_t b0, b1;       // the bricks it reads for (local, inclusive)
+    int64_t lo[4], hi[4]; // per brick in b0 .. b1: the values read (tile indices)
+    int64_t first, last;  // lo[b0] .. hi[b1]
+    // 2 min(shift, 4) + ext where the bricks read a fixed pattern of values from `first` (the
+    // cell's first: the extent does not cut the cell, every brick is done; ext: brick 3 reads on
+    // into the next cell's first value), else -1: by lo and hi.
+    int pattern;
+};
+
+// The values brick b of a pattern reads, after the cell's first: a tile at 2^s voxels a value
+// (s at most 4: then one value over the cell), ext as in PartAxis::pattern.
+constexpr int patternLo(int s, int b) {
+    return (4 * b) >> s;
+}
+constexpr int patternHi(int s, bool ext, int b) {
+    return b < 3 ? (4 * b + 4) >> s : (ext ? 16 >> s : 15 >> s);
+}
+
+// A row of a pattern along x to its 4 bricks' min and max (src: the cell's first value).
+template <int S, bool Ext> inline void xPattern(const float* src, F4& l, F4& h) {
+    constexpr int next = 16 >> S; // the next cell's first value
+    if constexpr (S == 0) {       // brick b reads values 4b .. 4b + 4
+        F4 a = F4::load(src), b = F4::load(src + 4), c = F4::load(src + 8), d = F4::load(src + 12);
+        F4::transpose(a, b, c, d); // a = (v0, v4, v8, v12), b = (v1, v5, v9, v13), ...
+        const F4 n = F4::shiftIn(a, Ext ? src[next] : src[15]);
+        l = min4(n, min4(min4(a, b), min4(c, d)));
+        h = max4(n, max4(max4(a, b), max4(c, d)));
+    } else if constexpr (S == 1) { // 2b .. 2b + 2
+        const F4 lo = F4::load(src), hi = F4::load(src + 4);
+        const F4 e = F4::evens(lo, hi), o = F4::odds(lo, hi);
+        const F4 n = F4::shiftIn(e, Ext ? src[next] : src[7]);
+        l = min4(n, min4(e, o));
+        h = max4(n, max4(e, o));
+    } else if constexpr (S == 2) { // b .. b + 1
+        const F4 a = F4::load(src);
+        const F4 n = Ext ? F4::load(src + 1) : F4::shiftIn(a, src[3]);
+        l = min4(n, a);
+        h = max4(n, a);
+    } else if constexpr (S == 3) { // 0, 0 .. 1, 1, 1
+        const F4 a = F4::of(src[0], src[0], src[1], src[1]);
+        const F4 b = F4::of(src[0], src[1], src[1], Ext ? src[next] : src[1]);
+        l = min4(b, a);
+        h = max4(b, a);
+    } else { // one value over the cell
+        l = F4::of(src[0], src[0], src[0], Ext ? std::min(src[0], src[next]) : src[0]);
+        h = F4::of(src[0], src[0], src[0], Ext ? std::max(src[0], src[next]) : src[0]);
+    }
+}
+
+// Any row along x (row: the tile's row), brick by brick over its values; lanes of bricks not
+// read for hold nothing.
+inline void xAny(const float* row, const PartAxis& x, F4& l, F4& h) {
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    float lo[4] = {inf, inf, inf, inf}, hi[4] = {-inf, -inf, -inf, -inf};
+    for (int64_t b = x.b0; b <= x.b1; ++b)
+        for (int64_t i = x.lo[b]; i <= x.hi[b]; ++i) {
+            lo[b] = std::min(lo[b], row[i]);
+            hi[b] = std::max(hi[b], row[i]);
+        }
+    l = F4::load(lo);
+    h = F4::load(hi);
+}
+
+// Calls f(S, Ext) (std::integral_constant, std::bool_constant) for a pattern (>= 0).
+template <typename F> inline void withPattern(int pattern, const F& f) {
+    using Yes = std::true_type;
+    using No = std::false_type;
+    switch (pattern) {
+    case 0:
+        return f(std::integral_constant<int, 0>{}, No{});
+    case 1:
+        return f(std::integral_constant<int, 0>{}, Yes{});
+    case 2:
+        return f(std::integral_constant<int, 1>{}, No{});
+    case 3:
+        return f(std::integral_constant<int, 1>{}, Yes{});
+    case 4:
+        return f(std::integral_constant<int, 2>{}, No{});
+    case 5:
+        return f(std::integral_constant<int, 2>{}, Yes{});
+    case 6:
+        return f(std::integral_constant<int, 3>{}, No{});
+    case 7:
+        return f(std::integral_constant<int, 3>{}, Yes{});
+    case 8:
+        return f(std::integral_constant<int, 4>{}, No{});
+    default:
+        return f(std::integral_constant<int, 4>{}, Yes{});
+    }
+}
+
+// Brick B of a pattern: the min (max) of its elements of l (h) (4 lanes each, `stride` floats
+// apart, from the cell's first value) to ol (oh), or (Acc) with what is there.
+template <int S, bool Ext, bool Acc, int B>
+inline void reduceBrick(const float* l, const float* h, int64_t stride, float* ol, float* oh) {
+    constexpr int lo = patternLo(S, B), more = patternHi(S, Ext, B) - lo + (Acc ? 1 : 0);
+    F4 a = Acc ? F4::load(ol) : F4::load(l + lo * stride);
+    F4 c = Acc ? F4::load(oh) : F4::load(h + lo * stride);
+    constexpr int from = lo + (Acc ? 0 : 1);
+    [&]<int... I>(std::integer_sequence<int, I...>) {
+        ((a = min4(F4::load(l + (from + I) * stride), a),
+          c = max4(F4::load(h + (from + I) * stride), c)),
+         ...);
+    }
+    (std::make_integer_sequence<int, more>{});
+    a.store(ol);
+    c.store(oh);
+}
+
+// For n groups of elements (`step` floats apart), each brick's min and max along an axis: to
+// ol, oh + b·os (+ the group · outStep), or (Acc) with what is there. By the axis's pattern, or
+// its lo and hi (elements from `first`) for its bricks b0 .. b1.
+template <bool Acc>
+void reduce(const PartAxis& ax, int64_t n, int64_t step, int64_t outStep, const float* l,
+            const float* h, int64_t stride, float* ol, float* oh, int64_t os) {
+    if (ax.pattern >= 0) {
+        withPattern(ax.pattern, [&](auto s, auto ext) {
+            constexpr int S = decltype(s)::value;
+            constexpr bool E = decltype(ext)::value;
+            for (int64_t g = 0; g < n; ++g) {
+                const float* gl = l + g * step;
+                const float* gh = h + g * step;
+                float* dl = ol + g * outStep;
+                float* dh = oh + g * outStep;
+                reduceBrick<S, E, Acc, 0>(gl, gh, stride, dl, dh);
+                reduceBrick<S, E, Acc, 1>(gl, gh, stride, dl + os, dh + os);
+                reduceBrick<S, E, Acc, 2>(gl, gh, stride, dl + 2 * os, dh + 2 * os);
+                reduceBrick<S, E, Acc, 3>(gl, gh, stride, dl + 3 * os, dh + 3 * os);
+            }
+        });
+        return;
+    }
+    for (int64_t g = 0; g < n; ++g)
+        for (int64_t b = ax.b0; b <= ax.b1; ++b) {
+            const float* gl = l + g * step;
+            const float* gh = h + g * step;
+            float* dl = ol + g * outStep + b * os;
+            float* dh = oh + g * outStep + b * os;
+            const int64_t i0 = ax.lo[b] - ax.first, i1 = ax.hi[b] - ax.first;
+            F4 a = Acc ? F4::load(dl) : F4::load(gl + i0 * stride);
+            F4 c = Acc ? F4::load(dh) : F4::load(gh + i0 * stride);
+            for (int64_t i = i0 + (Acc ? 0 : 1); i <= i1; ++i) {
+                a = min4(F4::load(gl + i * stride), a);
+                c = max4(F4::load(gh + i * stride), c);
+            }
+            a.store(dl);
+            c.store(dh);
+        }
+}
+
+// The room of a part's passes: values a part reads along an axis (at full resolution 0 .. 16).
+constexpr int64_t kPartMost = 17;
+
+// A row of values along an axis (row: the value `first`) to the 4 bricks' min and max along it.
+template <typename F> inline void withRow(const PartAxis& ax, const F& f) {
+    if (ax.pattern >= 0) {
+        withPattern(ax.pattern, [&](auto s, auto ext) {
+            f([](const float* r, F4& l, F4& h) {
+                xPattern<decltype(s)::value, decltype(ext)::value>(r, l, h);
+            });
+        });
+    } else if (ax.b0 == 3 && ax.first == ax.last) { // one value, for brick 3
+        constexpr float inf = std::numeric_limits<float>::infinity();
+        f([](const float* r, F4& l, F4& h) {
+            l = F4::of(inf, inf, inf, r[0]);
+            h = F4::of(-inf, -inf, -inf, r[0]);
+        });
+    } else {
+        const int64_t first = ax.first;
+        f([&ax, first](const float* r, F4& l, F4& h) { xAny(r - first, ax, l, h); });
+    }
+}
+
+// A part's min and max into the cell's bricks (rl, rh: rows (bz, by) of 4 bricks along x),
+// separably: along x (rows of the tile), then y, then z.
+void addPart(const Tile& t, const PartAxis ax[3], float* rl, float* rh) {
+    alignas(16) float xl[kPartMost * kPartMost * 4], xh[kPartMost * kPartMost * 4];
+    alignas(16) float yl[kPartMost * 4 * 4], yh[kPartMost * 4 * 4];
+    const PartAxis &ay = ax[1], &az = ax[2];
+    const int64_t ny = ay.last - ay.first + 1, nz = az.last - az.first + 1;
+    assert(ny <= kPartMost && nz <= kPartMost);
+    const int64_t side = t.side;
+    const float* v = t.values.data() + (az.first * side + ay.first) * side + ax[0].first;
+    withRow(ax[0], [&](const auto& row) {
+        for (int64_t z = 0; z < nz; ++z)
+            for (int64_t y = 0; y < ny; ++y) {
+                F4 l, h;
+                row(v + (z * side + y) * side, l, h);
+                l.store(xl + 4 * (z * ny + y));
+                h.store(xh + 4 * (z * ny + y));
+            }
+    });
+    reduce<false>(ay, nz, 4 * ny, 16, xl, xh, 4, yl, yh, 4);
+    reduce<true>(az, ay.b1 - ay.b0 + 1, 4, 4, yl + 4 * ay.b0, yh + 4 * ay.b0, 16, rl + 4 * ay.b0,
+                 rh + 4 * ay.b0, 16);
+}
+
+// A part in the next cell along x (brick 3 along x only): a face (or an edge, the corner) of
+// the next cell, read by columns along y (4 bricks along y each), then along z, into brick 3
+// of each row (bz, by).
+void addPartAfterX(const Tile& t, const PartAxis ax[3], float* rl, float* rh) {
+    alignas(16) float xl[kPartMost * 4], xh[kPartMost * 4];
+    alignas(16) float zl[4 * 4], zh[4 * 4];
+    const PartAxis &ay = ax[1], &az = ax[2];
+    const int64_t ny = ay.last - ay.first + 1, nz = az.last - az.first + 1;
+    assert(ny <= kPartMost && nz <= kPartMost);
+    const int64_t side = t.side;
+    const float* v = t.values.data() + (az.first * side + ay.first) * side + ax[0].first;
+    withRow(ay, [&](const auto& row) {
+        float column[kPartMost + 3];
+        for (int64_t z = 0; z < nz; ++z) {
+            for (int64_t y = 0; y < ny; ++y) column[y] = v[(z * side + y) * side];
+            F4 l, h;
+            row(column, l, h);
+            l.store(xl + 4 * z);
+            h.store(xh + 4 * z);
+        }
+    });
+    reduce<false>(az, 1, 0, 0, xl, xh, 4, zl, zh, 4);
+    for (int64_t bz = az.b0; bz <= az.b1; ++bz)
+        for (int64_t by = ay.b0; by <= ay.b1; ++by) {
+            float& l = rl[16 * bz + 4 * by + 3];
+            float& h = rh[16 * bz + 4 * by + 3];
+            l = std::min(l, zl[4 * bz + by]);
+            h = std::max(h, zh[4 * bz + by]);
+        }
+}
 
 } // namespace
 
@@ -604,6 +742,10 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
                        ? cellTile(n[0], n[1], n[2])
                        : nullptr;
     }
+    if (cellSide_ == 16) {
+        updateCellBricksByParts(c, b0, b1, tiles, needed, changed);
+        return;
+    }
     // Per axis, a grid of positions 2^r voxels apart, r the coarsest that still tells apart
     // every value of the cells spanning the axis here (the cells after along it give one plane,
     // at any resolution), at most a brick: positions 0 .. m - 1 are the cell's, m the next
@@ -615,17 +757,14 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
             if (!(d >> a & 1) && tiles[d]) r[a] = std::min(r[a], tiles[d]->shift);
         p[a] = 1 << (bs - r[a]);
     }
-    // The common case, 16-voxel cells (k = 8), goes four bricks at a time (xOwn, CellPasses)
-    // over the whole cell, even where only its last bricks are needed or the extent cuts it
-    // (positions past it read nothing); other cells through a grid of positions (BoxPasses)
-    // over just the bricks to do.
-    const bool fixed = cellSide_ == 16;
+    // Other cells than 16-voxel ones: through a grid of positions (BoxPasses) over just the
+    // bricks to do.
     int64_t gb[3], m[3], first[3], last[3], valid[3], g[3], nb[3]; // gb: the grid's first brick
     bool holes = false; // some position holds nothing or lies past the extent
     for (int a = 0; a < 3; ++a) {
         m[a] = cellSide_ >> r[a];
-        gb[a] = fixed ? 0 : b0[a];
-        nb[a] = fixed ? perCell : b1[a] - b0[a] + 1;
+        gb[a] = b0[a];
+        nb[a] = b1[a] - b0[a] + 1;
         first[a] = gb[a] * p[a];
         last[a] = (gb[a] + nb[a]) * p[a];
         g[a] = last[a] - first[a] + 1;
@@ -641,203 +780,56 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
     const int64_t bricks = nb[0] * nb[1] * nb[2];
     constexpr int64_t kMaxCellSide = 128; // 2k, k at most 64
     assert(cellSide_ <= kMaxCellSide);
-    float* lo;
-    float* hi;
-    if (fixed) {
-        // Row by row: the cell's part of a row read from its tile and the next cell's first
-        // value beside it (NaN where nothing is held) make the row's 4 bricks (xRun, xRow); no
-        // grid of the whole cell. Rows go by the cells they read (before or at m along y, z).
-        const int64_t sizeX = 4 * g[1] * g[2], sizeY = 4 * 4 * g[2];
-        growScratch(scratch, 2 * sizeX + 2 * sizeY + 2 * bricks);
-        float* xl = scratch.data();
-        float* xh = xl + sizeX;
-        float* yl = xh + sizeX;
-        float* yh = yl + sizeY;
-        lo = yh + sizeY;
-        hi = lo + bricks;
-        constexpr float inf = std::numeric_limits<float>::infinity();
-        constexpr float nan = std::numeric_limits<float>::quiet_NaN();
-        if (holes) { // rows not reached below read nothing
-            std::fill(xl, xl + sizeX, inf);
-            std::fill(xh, xh + sizeX, -inf);
+    // Per cell read and axis, the offsets into its tile of the positions it holds ([from, to)).
+    int64_t from[8][3], to[8][3];
+    for (int d = 0; d < 8; ++d)
+        for (int a = 0; a < 3; ++a) {
+            const bool after = d >> a & 1;
+            from[d][a] = after ? m[a] : first[a];
+            to[d][a] = after ? (last[a] == m[a] ? std::min(valid[a], m[a] + 1) : m[a])
+                             : std::min(valid[a], std::min(last[a] + 1, m[a]));
         }
-        const int64_t ownTo = std::min(valid[0], m[0]); // the cell's positions along x
-        const bool nextX = m[0] < valid[0];             // the next cell's first one counts
-        // Per axis, a tile's offsets of the grid's positions [from, to) along it.
-        auto axisOffsets = [&](const Tile& t, int a, int64_t i0, int64_t i1, int64_t* out) {
-            // In locals: out could alias them.
-            const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
-            const int64_t off = c[a] * cellSide_ - t.origin[a];
-            const int ra = r[a], shift = t.shift;
-            if (shift == ra) { // one value a position (tile origins are multiples of 2^shift)
-                const int64_t at0 = (off >> shift) * stride;
-                for (int64_t i = i0; i < i1; ++i) out[i] = at0 + i * stride;
-            } else {
-                for (int64_t i = i0; i < i1; ++i) out[i] = ((off + (i << ra)) >> shift) * stride;
-            }
-        };
-        alignas(16) float row[kMaxCellSide + 8]; // xRow reads positions 0 .. m + 1
-        for (int dz = 0; dz <= 4; dz += 4) {
-            const int64_t z0 = dz ? m[2] : 0, z1 = std::min(valid[2], dz ? m[2] + 1 : m[2]);
-            for (int dy = 0; dy <= 2; dy += 2) {
-                const int64_t y0 = dy ? m[1] : 0, y1 = std::min(valid[1], dy ? m[1] + 1 : m[1]);
-                const Tile* own = tiles[dz | dy];
-                const Tile* next = nextX ? tiles[dz | dy | 1] : nullptr;
-                if (y0 >= y1 || z0 >= z1 || (!own && !next)) continue;
-                // Along x the cell's tile is read at its own resolution (xOwn) where the extent
-                // does not cut the row, else value by value at the grid's.
-                const bool run = own && ownTo == m[0];
-                int64_t ox[kMaxCellSide + 1], oy[kMaxCellSide + 1], oz[kMaxCellSide + 1];
-                int64_t nyOwn[kMaxCellSide + 1], nzOwn[kMaxCellSide + 1], nx = 0;
-                const int64_t* ny = nyOwn;
-                const int64_t* nz = nzOwn;
-                const float* ownValues = own ? own->values.data() : nullptr;
-                const float* nextValues = next ? next->values.data() : nullptr;
-                if (own) {
-                    axisOffsets(*own, 0, 0, run ? 1 : ownTo, ox);
-                    axisOffsets(*own, 1, y0, y1, oy);
-                    axisOffsets(*own, 2, z0, z1, oz);
-                    if (run) ownValues += ox[0];
-                }
-                if (next) {
-                    axisOffsets(*next, 0, m[0], m[0] + 1, ox);
-                    nx = ox[m[0]];
-                    if (next == own) { // one tile over both cells: the same rows
-                        ny = oy;
-                        nz = oz;
-                    } else {
-                        axisOffsets(*next, 1, y0, y1, nyOwn);
-                        axisOffsets(*next, 2, z0, z1, nzOwn);
-                    }
-                }
-                // The common rows (the cell's tile and the next cell's both held, the extent
-                // not cutting the row) with the tile's shift known at compile time.
-                const auto rows = [&](auto shift) {
-                    for (int64_t z = z0; z < z1; ++z) {
-                        const float* ownPlane = ownValues + oz[z];
-                        const float* nextPlane = nextValues + nx + nz[z];
-                        float* l4 = xl + 4 * z * g[1];
-                        float* h4 = xh + 4 * z * g[1];
-                        for (int64_t y = y0; y < y1; ++y)
-                            xOwn(ownPlane + oy[y], shift(), nextPlane[ny[y]], row, l4 + 4 * y,
-                                 h4 + 4 * y);
-                    }
-                };
-                if (run && next) {
-                    switch (std::min(own->shift, 4)) {
-                    case 0:
-                        rows([] { return 0; });
-                        break;
-                    case 1:
-                        rows([] { return 1; });
-                        break;
-                    case 2:
-                        rows([] { return 2; });
-                        break;
-                    case 3:
-                        rows([] { return 3; });
-                        break;
-                    default:
-                        rows([] { return 4; });
-                        break;
-                    }
-                    continue;
-                }
-                for (int64_t z = z0; z < z1; ++z)
-                    for (int64_t y = y0; y < y1; ++y) {
-                        float* l4 = xl + 4 * (z * g[1] + y);
-                        float* h4 = xh + 4 * (z * g[1] + y);
-                        const float after = next ? nextValues[nx + ny[y] + nz[z]] : nan;
-                        if (run) {
-                            xOwn(ownValues + oy[y] + oz[z], own->shift, after, row, l4, h4);
-                            continue;
-                        }
-                        if (own) {
-                            const float* src = ownValues + oy[y] + oz[z];
-                            for (int64_t x = 0; x < ownTo; ++x) row[x] = src[ox[x]];
-                            std::fill(row + ownTo, row + m[0], nan);
-                        } else {
-                            std::fill(row, row + m[0], nan);
-                        }
-                        row[m[0]] = after;
-                        row[m[0] + 1] = nan; // read (p = 2), never used
-                        xRow(row, p[0], l4, h4);
-                    }
-            }
+    auto offsets = [&](const Tile& t, int d, int a, int64_t* out) {
+        const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
+        const int64_t off = c[a] * cellSide_ - t.origin[a];
+        if (t.shift == r[a]) { // one value a position (origins are multiples of 2^shift)
+            const int64_t at0 = (off >> t.shift) * stride;
+            for (int64_t i = from[d][a]; i < to[d][a]; ++i) out[i] = at0 + i * stride;
+        } else {
+            for (int64_t i = from[d][a]; i < to[d][a]; ++i)
+                out[i] = ((off + (i << r[a])) >> t.shift) * stride;
         }
-        CellPasses{g[1], g[2], p[1], p[2], xl, xh, yl, yh, lo, hi}.yz();
-    } else {
-        // Per cell read and axis, the offsets into its tile of the positions it holds ([from, to)).
-        int64_t from[8][3], to[8][3];
-        for (int d = 0; d < 8; ++d)
-            for (int a = 0; a < 3; ++a) {
-                const bool after = d >> a & 1;
-                from[d][a] = after ? m[a] : first[a];
-                to[d][a] = after ? (last[a] == m[a] ? std::min(valid[a], m[a] + 1) : m[a])
-                                 : std::min(valid[a], std::min(last[a] + 1, m[a]));
+    };
+    const int64_t gridSize = g[0] * g[1] * g[2];
+    const int64_t size1 = nb[2] * g[1] * g[0], size2 = nb[2] * nb[1] * g[0];
+    growScratch(scratch, gridSize + 2 * size1 + 2 * size2 + 2 * bricks);
+    float* grid = scratch.data();
+    float* lo1 = grid + gridSize;
+    float* hi1 = lo1 + size1;
+    float* lo2 = hi1 + size1;
+    float* hi2 = lo2 + size2;
+    float* lo = hi2 + size2;
+    float* hi = lo + bricks;
+    // NaN where nothing is held (or past the extent): the min and max pass over it.
+    if (holes) std::fill(grid, grid + gridSize, std::numeric_limits<float>::quiet_NaN());
+    int64_t index[3][kMaxCellSide + 1];
+    for (int d = 0; d < 8; ++d) {
+        const Tile* t = tiles[d];
+        bool empty = !t;
+        for (int a = 0; a < 3; ++a) empty |= from[d][a] >= to[d][a];
+        if (empty) continue;
+        for (int a = 0; a < 3; ++a) offsets(*t, d, a, index[a]);
+        const float* v = t->values.data();
+        for (int64_t z = from[d][2]; z < to[d][2]; ++z)
+            for (int64_t y = from[d][1]; y < to[d][1]; ++y) {
+                const float* src = v + index[2][z] + index[1][y];
+                float* dst = grid + ((z - first[2]) * g[1] + (y - first[1])) * g[0] - first[0];
+                for (int64_t x = from[d][0]; x < to[d][0]; ++x) dst[x] = src[index[0][x]];
             }
-        auto offsets = [&](const Tile& t, int d, int a, int64_t* out) {
-            const int64_t stride = a == 0 ? 1 : a == 1 ? t.side : t.side * t.side;
-            const int64_t off = c[a] * cellSide_ - t.origin[a];
-            if (t.shift == r[a]) { // one value a position (origins are multiples of 2^shift)
-                const int64_t at0 = (off >> t.shift) * stride;
-                for (int64_t i = from[d][a]; i < to[d][a]; ++i) out[i] = at0 + i * stride;
-            } else {
-                for (int64_t i = from[d][a]; i < to[d][a]; ++i)
-                    out[i] = ((off + (i << r[a])) >> t.shift) * stride;
-            }
-        };
-        const int64_t gridSize = g[0] * g[1] * g[2];
-        const int64_t size1 = nb[2] * g[1] * g[0], size2 = nb[2] * nb[1] * g[0];
-        growScratch(scratch, gridSize + 2 * size1 + 2 * size2 + 2 * bricks);
-        float* grid = scratch.data();
-        float* lo1 = grid + gridSize;
-        float* hi1 = lo1 + size1;
-        float* lo2 = hi1 + size1;
-        float* hi2 = lo2 + size2;
-        lo = hi2 + size2;
-        hi = lo + bricks;
-        // NaN where nothing is held (or past the extent): the min and max pass over it.
-        if (holes) std::fill(grid, grid + gridSize, std::numeric_limits<float>::quiet_NaN());
-        int64_t index[3][kMaxCellSide + 1];
-        for (int d = 0; d < 8; ++d) {
-            const Tile* t = tiles[d];
-            bool empty = !t;
-            for (int a = 0; a < 3; ++a) empty |= from[d][a] >= to[d][a];
-            if (empty) continue;
-            for (int a = 0; a < 3; ++a) offsets(*t, d, a, index[a]);
-            const float* v = t->values.data();
-            for (int64_t z = from[d][2]; z < to[d][2]; ++z)
-                for (int64_t y = from[d][1]; y < to[d][1]; ++y) {
-                    const float* src = v + index[2][z] + index[1][y];
-                    float* dst = grid + ((z - first[2]) * g[1] + (y - first[1])) * g[0] - first[0];
-                    for (int64_t x = from[d][0]; x < to[d][0]; ++x) dst[x] = src[index[0][x]];
-                }
-        }
-        BoxPasses{grid, lo1, hi1, lo2, hi2, lo, hi}.run(
-            RuntimeShape{{g[0], g[1], g[2]}, {p[0], p[1], p[2]}, {nb[0], nb[1], nb[2]}});
     }
+    BoxPasses{grid, lo1, hi1, lo2, hi2, lo, hi}.run(
+        RuntimeShape{{g[0], g[1], g[2]}, {p[0], p[1], p[2]}, {nb[0], nb[1], nb[2]}});
     const ClassifyTable::Binning binning = ClassifyTable::binning(valueMin_, valueMax_);
-    bool allNeeded = true;
-    for (int axes = 0; axes < 8; ++axes) allNeeded &= needed[axes];
-    if (fixed && allNeeded && b0[0] + b0[1] + b0[2] == 0 && b1[0] + b1[1] + b1[2] == 9) {
-        // The whole cell, four bricks (a row along x) at a time; most often none changed.
-        for (int64_t bz = 0; bz < 4; ++bz)
-            for (int64_t by = 0; by < 4; ++by) {
-                uint32_t bins[4];
-                bins4(lo + 4 * (bz * 4 + by), hi + 4 * (bz * 4 + by), binning, bins);
-                const size_t row = static_cast<size_t>(
-                    ((c[2] * 4 + bz) * brickGrid_[1] + c[1] * 4 + by) * brickGrid_[0] + c[0] * 4);
-                uint32_t* old = brickBins_.data() + row;
-                if (std::memcmp(old, bins, sizeof bins) == 0) continue;
-                for (int bx = 0; bx < 4; ++bx)
-                    if (old[bx] != bins[bx]) {
-                        old[bx] = bins[bx];
-                        changed.push_back(static_cast<uint32_t>(row + static_cast<size_t>(bx)));
-                    }
-            }
-        return;
-    }
     for (int64_t bz = b0[2] - gb[2]; bz < nb[2]; ++bz) {
         const int64_t lz = gb[2] + bz;
         if (lz > b1[2]) break;
@@ -865,6 +857,119 @@ void LayeredVolume::updateCellBricks(int64_t cell, const bool needed[8],
             }
         }
     }
+}
+
+void LayeredVolume::updateCellBricksByParts(const int64_t c[3], const int64_t b0[3],
+                                            const int64_t b1[3], const Tile* const tiles[8],
+                                            const bool needed[8],
+                                            std::vector<uint32_t>& changed) const {
+    constexpr int64_t side = 16;
+    const Dims& dims = layout_.dims();
+    int64_t base[3], lastVoxel[3];
+    unsigned active = 0; // the axes along which brick 3 is done and reads the next cell
+    bool whole[3];       // the axes along which the extent does not cut and every brick is done
+    for (int a = 0; a < 3; ++a) {
+        base[a] = c[a] * side;
+        lastVoxel[a] = std::min(side - 1, dims[a] - 1 - base[a]);
+        if (b1[a] == 3 && base[a] + side < dims[a]) active |= 1u << a;
+        whole[a] = b0[a] == 0 && lastVoxel[a] == side - 1;
+    }
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    alignas(16) float rl[64], rh[64];
+    for (int i = 0; i < 64; i += 4) {
+        F4::all(inf).store(rl + i);
+        F4::all(-inf).store(rh + i);
+    }
+    // Per part d and axes e (bits x, y, z, not d's): the parts d | sub, sub within e.
+    static constexpr auto kParts = [] {
+        std::array<std::array<uint8_t, 8>, 8> out{};
+        for (unsigned d = 0; d < 8; ++d)
+            for (unsigned e = 0; e < 8; ++e)
+                for (unsigned sub = 0; sub < 8; ++sub)
+                    if ((sub & ~e) == 0)
+                        out[d][e] = static_cast<uint8_t>(out[d][e] | 1u << (d | sub));
+        return out;
+    }();
+    static constexpr unsigned kMostAxesFirst[8] = {7, 6, 5, 3, 4, 2, 1, 0};
+    unsigned open = 0xff; // the parts not read yet
+    for (unsigned d = 0; d < 8; ++d) {
+        const Tile* t = tiles[d];
+        if (!(open >> d & 1) || (d & ~active) || !t) continue;
+        // The most axes along which the parts beyond this one are the same tile's (and not
+        // read yet): those go with it, brick 3 reading on into the next cell's values.
+        const unsigned free = active & ~d;
+        unsigned mine = 0;
+        for (unsigned e = d; e < 8; ++e) mine |= tiles[e] == t ? 1u << e : 0u;
+        mine &= open;
+        unsigned with = 0;
+        for (const unsigned e : kMostAxesFirst)
+            if ((e & ~free) == 0 && (kParts[d][e] & ~mine) == 0) {
+                with = e;
+                break;
+            }
+        open &= ~static_cast<unsigned>(kParts[d][with]);
+        PartAxis ax[3];
+        const int s = t->shift;
+        for (int a = 0; a < 3; ++a) {
+            PartAxis& p = ax[a];
+            const int64_t off = base[a] - t->origin[a], cell = off >> s, next = (off + side) >> s;
+            if (d >> a & 1) { // the next cell's first plane
+                p.b0 = p.b1 = 3;
+                p.lo[3] = p.hi[3] = p.first = p.last = next;
+                p.pattern = -1;
+                continue;
+            }
+            const bool ext = (with >> a & 1) && next != cell;
+            p.b0 = b0[a];
+            p.b1 = b1[a];
+            if (whole[a]) {
+                p.pattern = 2 * std::min(s, 4) + (ext ? 1 : 0);
+                p.first = cell;
+                p.last = ext ? next : (off + side - 1) >> s;
+                continue;
+            }
+            p.pattern = -1;
+            for (int64_t b = p.b0; b <= p.b1; ++b) {
+                p.lo[b] = (off + 4 * b) >> s;
+                p.hi[b] = b == 3 && ext ? next : (off + std::min(4 * b + 4, lastVoxel[a])) >> s;
+            }
+            p.first = p.lo[p.b0];
+            p.last = p.hi[p.b1];
+        }
+        if (d & 1) {
+            addPartAfterX(*t, ax, rl, rh);
+        } else {
+            addPart(*t, ax, rl, rh);
+        }
+    }
+    // Bins, and the bricks they change.
+    const Bins4 bins4(ClassifyTable::binning(valueMin_, valueMax_));
+    unsigned lanes[8]; // per axes (y, z bits) along which a row of bricks is the last: those to do
+    unsigned range = 0;
+    for (int64_t bx = b0[0]; bx <= b1[0]; ++bx) range |= 1u << bx;
+    for (unsigned yz = 0; yz < 8; yz += 2)
+        lanes[yz] = range & ((needed[yz] ? 7u : 0u) | (needed[yz | 1] ? 8u : 0u));
+    const uint32_t stepY = static_cast<uint32_t>(brickGrid_[0]);
+    uint32_t* bricks = brickBins_.data();
+    uint32_t done[64]; // the bricks changed, gathered here: the list's end stays in a register
+    int n = 0;
+    for (int64_t bz = b0[2]; bz <= b1[2]; ++bz) {
+        uint32_t row = static_cast<uint32_t>(
+            ((c[2] * 4 + bz) * brickGrid_[1] + c[1] * 4 + b0[1]) * brickGrid_[0] + c[0] * 4);
+        for (int64_t by = b0[1]; by <= b1[1]; ++by, row += stepY) {
+            unsigned differ = lanes[(by == 3 ? 2u : 0u) | (bz == 3 ? 4u : 0u)];
+            if (!differ) continue;
+            uint32_t* old = bricks + row;
+            uint32_t bins[4];
+            differ &= bins4(rl + 4 * (bz * 4 + by), rh + 4 * (bz * 4 + by), old, bins);
+            for (; differ; differ &= differ - 1) {
+                const int bx = std::countr_zero(differ);
+                old[bx] = bins[bx];
+                done[n++] = row + static_cast<uint32_t>(bx);
+            }
+        }
+    }
+    changed.insert(changed.end(), done, done + n);
 }
 
 void LayeredVolume::updateBricksByVoxel(int share, int shares,

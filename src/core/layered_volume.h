@@ -144,6 +144,11 @@ private:
     // `changed`.
     void updateCellBricks(int64_t cell, const bool needed[8], std::vector<float>& scratch,
                           std::vector<uint32_t>& changed) const;
+    // updateCellBricks for 16-voxel cells (k = 8): the bricks b0 .. b1 (local, inclusive) of the
+    // cell at c, from the tiles of it and the 7 cells after it, by parts (one per tile read).
+    void updateCellBricksByParts(const int64_t c[3], const int64_t b0[3], const int64_t b1[3],
+                                 const Tile* const tiles[8], const bool needed[8],
+                                 std::vector<uint32_t>& changed) const;
     // The same for cells smaller than a brick (k = 2 without detail levels), voxel by voxel.
     void updateBricksByVoxel(int share, int shares, std::vector<uint32_t>& changed) const;
 
