@@ -867,12 +867,14 @@ void LayeredVolume::updateCellBricksByParts(const int64_t c[3], const int64_t b0
     const Dims& dims = layout_.dims();
     int64_t base[3], lastVoxel[3];
     unsigned active = 0; // the axes along which brick 3 is done and reads the next cell
-    bool whole[3];       // the axes along which the extent does not cut and every brick is done
+    // The axes along which the extent does not cut and every brick is done: there the bricks
+    // read patterns. Along x a row's 4 bricks cost as one, so there every brick is done anyway.
+    bool whole[3];
     for (int a = 0; a < 3; ++a) {
         base[a] = c[a] * side;
         lastVoxel[a] = std::min(side - 1, dims[a] - 1 - base[a]);
         if (b1[a] == 3 && base[a] + side < dims[a]) active |= 1u << a;
-        whole[a] = b0[a] == 0 && lastVoxel[a] == side - 1;
+        whole[a] = (b0[a] == 0 || a == 0) && lastVoxel[a] == side - 1;
     }
     constexpr float inf = std::numeric_limits<float>::infinity();
     alignas(16) float rl[64], rh[64];
@@ -961,7 +963,20 @@ void LayeredVolume::updateCellBricksByParts(const int64_t c[3], const int64_t b0
             if (!differ) continue;
             uint32_t* old = bricks + row;
             uint32_t bins[4];
+            const unsigned todo = differ;
             differ &= bins4(rl + 4 * (bz * 4 + by), rh + 4 * (bz * 4 + by), old, bins);
+            if (differ == 15) { // a whole row changed (most do in a region's first update)
+                std::memcpy(old, bins, sizeof bins);
+                for (uint32_t bx = 0; bx < 4; ++bx) done[n + bx] = row + bx;
+                n += 4;
+                continue;
+            }
+            if (todo == 15 && differ) {
+                std::memcpy(old, bins, sizeof bins);
+                for (; differ; differ &= differ - 1)
+                    done[n++] = row + static_cast<uint32_t>(std::countr_zero(differ));
+                continue;
+            }
             for (; differ; differ &= differ - 1) {
                 const int bx = std::countr_zero(differ);
                 old[bx] = bins[bx];
