@@ -195,6 +195,68 @@ TEST(Bricks, matchTheDefinitionWithHolesAndRevertedTiles) {
     expectBricksMatch(full, 1, "a copy's original");
 }
 
+// 16-voxel cells (k = 8) go by parts, one per tile read, each at the tile's own resolution:
+// tiles of every shift (0 .. 4 over one cell, 4 and 5 over 2³ cells) side by side, with holes,
+// on odd sizes that cut cells (and bricks) at every border, updated twice over.
+TEST(Bricks, matchTheDefinitionWithTilesOfEveryShiftSideBySideAndCutByTheExtent) {
+    for (const Dims dims : {Dims{61, 45, 38}, Dims{64, 50, 33}}) {
+        const Volume volume = fovea::testing::seededVolume(dims, VoxelType::U16, 5);
+        const Layout layout(dims, LayoutParams{});
+        LayeredVolume held = LayeredVolume::fromVolume(volume, layout);
+        ASSERT_EQ(held.cellSide(), 16);
+        const LayeredVolume fine = held; // keeps the full-resolution tiles alive
+        std::mt19937 rng(static_cast<uint32_t>(dims[0] * 7 + dims[2]));
+        const Dims& cg = held.cellGrid();
+        std::vector<std::shared_ptr<const Tile>> made;
+        const auto coarse = [&](Dims origin, int shift, int64_t side) {
+            auto t = std::make_shared<Tile>();
+            t->layer = std::max(0, layout.maxLayer() - shift);
+            t->shift = shift;
+            t->origin = origin;
+            t->side = side;
+            t->values.resize(static_cast<size_t>(side * side * side));
+            for (float& v : t->values) v = static_cast<float>(rng() % 60000);
+            made.push_back(t);
+            return t;
+        };
+        const std::string what =
+            std::to_string(dims[0]) + "x" + std::to_string(dims[1]) + "x" + std::to_string(dims[2]);
+        for (int round = 0; round < 2; ++round) {
+            // Per block of 2³ cells: one tile over it (shift 4 or 5), or per cell a tile of a
+            // shift 0 .. 4, a hole, or the cell left as it is.
+            for (int64_t bz = 0; bz < cg[2]; bz += 2)
+                for (int64_t by = 0; by < cg[1]; by += 2)
+                    for (int64_t bx = 0; bx < cg[0]; bx += 2) {
+                        const unsigned pick = rng() % 8;
+                        std::shared_ptr<const Tile> block;
+                        if (pick == 0) block = coarse({bx * 16, by * 16, bz * 16}, 4, 2);
+                        if (pick == 1) block = coarse({bx * 16, by * 16, bz * 16}, 5, 1);
+                        for (int64_t cz = bz; cz < std::min(cg[2], bz + 2); ++cz)
+                            for (int64_t cy = by; cy < std::min(cg[1], by + 2); ++cy)
+                                for (int64_t cx = bx; cx < std::min(cg[0], bx + 2); ++cx) {
+                                    const Tile* now = held.cellTile(cx, cy, cz);
+                                    const unsigned each = rng() % 8;
+                                    std::shared_ptr<const Tile> to = block;
+                                    if (!block && each < 5) {
+                                        to = coarse({cx * 16, cy * 16, cz * 16},
+                                                    static_cast<int>(each), 16 >> each);
+                                    } else if (!block && each == 5) {
+                                        to = nullptr;
+                                    } else if (!block) {
+                                        continue;
+                                    }
+                                    if (now) {
+                                        held.revert(*now, to);
+                                    } else if (to) {
+                                        held.place(to);
+                                    }
+                                }
+                    }
+            expectBricksMatch(held, round == 0 ? 1 : 2, what + ", round " + std::to_string(round));
+        }
+    }
+}
+
 TEST(Bricks, visibilityMasksUpdatedByAProgressiveUpdateEqualOnesBuiltAfresh) {
     const Store* store = mriStore();
     if (!store) GTEST_SKIP() << "ch2.nii.gz not installed (Debian package mricron-data)";

@@ -635,6 +635,29 @@ template <typename F> inline void withRow(const PartAxis& ax, const F& f) {
 
 // A part's min and max into the cell's bricks (rl, rh: rows (bz, by) of 4 bricks along x),
 // separably: along x (rows of the tile), then y, then z.
+// A plane of a part with patterns along x and y (one tile: the same S) to its 4 × 4 bricks'
+// min and max over the plane (yl, yh: 4 lanes along x per brick along y), the rows' bricks
+// kept in registers, not stored and read again.
+template <int S, bool ExtX, bool ExtY>
+inline void xyPattern(const float* plane, int64_t side, float* yl, float* yh) {
+    constexpr int ny = patternHi(S, ExtY, 3) + 1;
+    F4 l[ny], h[ny];
+    for (int y = 0; y < ny; ++y) xPattern<S, ExtX>(plane + y * side, l[y], h[y]);
+    [&]<int... B>(std::integer_sequence<int, B...>) {
+        (([&] {
+             F4 a = l[patternLo(S, B)], c = h[patternLo(S, B)];
+             for (int y = patternLo(S, B) + 1; y <= patternHi(S, ExtY, B); ++y) {
+                 a = min4(l[y], a);
+                 c = max4(h[y], c);
+             }
+             a.store(yl + 4 * B);
+             c.store(yh + 4 * B);
+         }()),
+         ...);
+    }
+    (std::make_integer_sequence<int, 4>{});
+}
+
 void addPart(const Tile& t, const PartAxis ax[3], float* rl, float* rh) {
     alignas(16) float xl[kPartMost * kPartMost * 4], xh[kPartMost * kPartMost * 4];
     alignas(16) float yl[kPartMost * 4 * 4], yh[kPartMost * 4 * 4];
@@ -643,6 +666,24 @@ void addPart(const Tile& t, const PartAxis ax[3], float* rl, float* rh) {
     assert(ny <= kPartMost && nz <= kPartMost);
     const int64_t side = t.side;
     const float* v = t.values.data() + (az.first * side + ay.first) * side + ax[0].first;
+    if (ax[0].pattern >= 0 && ay.pattern >= 0) { // x and y in one go, plane by plane
+        withPattern(ax[0].pattern, [&](auto s, auto ext) {
+            constexpr int S = decltype(s)::value;
+            constexpr bool E = decltype(ext)::value;
+            const auto planes = [&](auto extY) {
+                for (int64_t z = 0; z < nz; ++z)
+                    xyPattern<S, E, decltype(extY)::value>(v + z * side * side, side, yl + 16 * z,
+                                                           yh + 16 * z);
+            };
+            if (ay.pattern & 1) {
+                planes(std::true_type{});
+            } else {
+                planes(std::false_type{});
+            }
+        });
+        reduce<true>(az, 4, 4, 4, yl, yh, 16, rl, rh, 16);
+        return;
+    }
     withRow(ax[0], [&](const auto& row) {
         for (int64_t z = 0; z < nz; ++z)
             for (int64_t y = 0; y < ny; ++y) {
