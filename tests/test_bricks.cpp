@@ -196,7 +196,7 @@ TEST(Bricks, matchTheDefinitionWithHolesAndRevertedTiles) {
 }
 
 // 16-voxel cells (k = 8) go by parts, one per tile read, each at the tile's own resolution:
-// tiles of every shift (0 .. 4 over one cell, 4 and 5 over 2³ cells) side by side, with holes,
+// tiles of every shift (0 .. 4 over one cell, 1 .. 5 over 2³ cells) side by side, with holes,
 // on odd sizes that cut cells (and bricks) at every border, updated twice over.
 TEST(Bricks, matchTheDefinitionWithTilesOfEveryShiftSideBySideAndCutByTheExtent) {
     for (const Dims dims : {Dims{61, 45, 38}, Dims{64, 50, 33}}) {
@@ -222,15 +222,16 @@ TEST(Bricks, matchTheDefinitionWithTilesOfEveryShiftSideBySideAndCutByTheExtent)
         const std::string what =
             std::to_string(dims[0]) + "x" + std::to_string(dims[1]) + "x" + std::to_string(dims[2]);
         for (int round = 0; round < 2; ++round) {
-            // Per block of 2³ cells: one tile over it (shift 4 or 5), or per cell a tile of a
+            // Per block of 2³ cells: one tile over it (shift 1 .. 5), or per cell a tile of a
             // shift 0 .. 4, a hole, or the cell left as it is.
             for (int64_t bz = 0; bz < cg[2]; bz += 2)
                 for (int64_t by = 0; by < cg[1]; by += 2)
                     for (int64_t bx = 0; bx < cg[0]; bx += 2) {
-                        const unsigned pick = rng() % 8;
+                        const unsigned pick = rng() % 10;
                         std::shared_ptr<const Tile> block;
-                        if (pick == 0) block = coarse({bx * 16, by * 16, bz * 16}, 4, 2);
-                        if (pick == 1) block = coarse({bx * 16, by * 16, bz * 16}, 5, 1);
+                        if (pick < 5) // shift 1 .. 5 over the block: 32 voxels
+                            block = coarse({bx * 16, by * 16, bz * 16}, static_cast<int>(pick) + 1,
+                                           16 >> pick);
                         for (int64_t cz = bz; cz < std::min(cg[2], bz + 2); ++cz)
                             for (int64_t cy = by; cy < std::min(cg[1], by + 2); ++cy)
                                 for (int64_t cx = bx; cx < std::min(cg[0], bx + 2); ++cx) {
@@ -245,6 +246,10 @@ TEST(Bricks, matchTheDefinitionWithTilesOfEveryShiftSideBySideAndCutByTheExtent)
                                     } else if (!block) {
                                         continue;
                                     }
+                                    // Reverting a tile over 2³ cells reverts them all: not
+                                    // to a tile over one.
+                                    if (now && (now->side << now->shift) > 16 && to && !block)
+                                        continue;
                                     if (now) {
                                         held.revert(*now, to);
                                     } else if (to) {
