@@ -999,8 +999,9 @@ void LayeredVolume::updateCellBricksByParts(const int64_t c[3], const int64_t b0
     for (int64_t bz = b0[2]; bz <= b1[2]; ++bz) {
         uint32_t row = static_cast<uint32_t>(
             ((c[2] * 4 + bz) * brickGrid_[1] + c[1] * 4 + b0[1]) * brickGrid_[0] + c[0] * 4);
+        const unsigned* rowLanes = lanes + (bz == 3 ? 4 : 0);
         for (int64_t by = b0[1]; by <= b1[1]; ++by, row += stepY) {
-            unsigned differ = lanes[(by == 3 ? 2u : 0u) | (bz == 3 ? 4u : 0u)];
+            unsigned differ = rowLanes[by == 3 ? 2 : 0];
             if (!differ) continue;
             uint32_t* old = bricks + row;
             uint32_t bins[4];
