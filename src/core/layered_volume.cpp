@@ -355,9 +355,6 @@ struct F4 {
     static F4 load(const float* p) { return {_mm_loadu_ps(p)}; }
     static F4 all(float x) { return {_mm_set1_ps(x)}; }
     static F4 of(float a, float b, float c, float d) { return {_mm_setr_ps(a, b, c, d)}; }
-    static F4 at(const float* p, int64_t step) { // p[0], p[step], p[2 step], p[3 step]
-        return {_mm_setr_ps(p[0], p[step], p[2 * step], p[3 * step])};
-    }
     // Lanes 0 and 2 of a, then of b: the even positions of 8 floats.
     static F4 evens(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(2, 0, 2, 0))}; }
     static F4 odds(F4 a, F4 b) { return {_mm_shuffle_ps(a.v, b.v, _MM_SHUFFLE(3, 1, 3, 1))}; }
@@ -383,9 +380,6 @@ struct F4 {
     static F4 load(const float* p) { return {{p[0], p[1], p[2], p[3]}}; }
     static F4 all(float x) { return {{x, x, x, x}}; }
     static F4 of(float a, float b, float c, float d) { return {{a, b, c, d}}; }
-    static F4 at(const float* p, int64_t step) {
-        return {{p[0], p[step], p[2 * step], p[3 * step]}};
-    }
     static F4 evens(F4 a, F4 b) { return {{a.v[0], a.v[2], b.v[0], b.v[2]}}; }
     static F4 odds(F4 a, F4 b) { return {{a.v[1], a.v[3], b.v[1], b.v[3]}}; }
     static F4 shiftIn(F4 w, float x) { return {{w.v[1], w.v[2], w.v[3], x}}; }
