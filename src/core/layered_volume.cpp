@@ -627,8 +627,6 @@ template <typename F> inline void withRow(const PartAxis& ax, const F& f) {
     }
 }
 
-// A part's min and max into the cell's bricks (rl, rh: rows (bz, by) of 4 bricks along x),
-// separably: along x (rows of the tile), then y, then z.
 // A plane of a part with patterns along x and y (one tile: the same S) to its 4 × 4 bricks'
 // min and max over the plane (yl, yh: 4 lanes along x per brick along y), the rows' bricks
 // kept in registers, not stored and read again.
@@ -652,6 +650,9 @@ inline void xyPattern(const float* plane, int64_t side, float* yl, float* yh) {
     (std::make_integer_sequence<int, 4>{});
 }
 
+// A part's min and max into the cell's bricks (rl, rh: rows (bz, by) of 4 bricks along x),
+// separably: along x (rows of the tile; with patterns along x and y, x and y plane by plane),
+// then y, then z.
 void addPart(const Tile& t, const PartAxis ax[3], float* rl, float* rh) {
     alignas(16) float xl[kPartMost * kPartMost * 4], xh[kPartMost * kPartMost * 4];
     alignas(16) float yl[kPartMost * 4 * 4], yh[kPartMost * 4 * 4];
