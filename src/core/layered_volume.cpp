@@ -453,13 +453,16 @@ struct Bins4 {
 // tile, at the tile's own resolution (a brick of a shift-2 tile reads 2 values an axis, of a
 // shift-4 tile one), not on a grid as fine as the finest tile around. The parts whose cells one
 // tile holds are read as one: there the last brick's values run on into the next cell's.
+// A tile's values are numbers (never NaN): what is not held is a part not read, and a brick no
+// part reads keeps min +inf and max -inf, which bin as kEmptyBrick.
 struct PartAxis {
     int64_t b0, b1;       // the bricks it reads for (local, inclusive)
-    int64_t lo[4], hi[4]; // per brick in b0 .. b1: the values read (tile indices)
-    int64_t first, last;  // lo[b0] .. hi[b1]
+    int64_t lo[4], hi[4]; // without a pattern, per brick in b0 .. b1: the values read
+    int64_t first, last;  // the values read along the axis (tile indices), lo[b0] .. hi[b1]
     // 2 min(shift, 4) + ext where the bricks read a fixed pattern of values from `first` (the
-    // cell's first: the extent does not cut the cell, every brick is done; ext: brick 3 reads on
-    // into the next cell's first value), else -1: by lo and hi.
+    // cell's first: the extent does not cut the cell, and every brick is done or the axis is x,
+    // where a row's 4 bricks cost as one; ext: brick 3 reads on into the next cell's first
+    // value), else -1: by lo and hi.
     int pattern;
 };
 
