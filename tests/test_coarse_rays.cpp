@@ -20,6 +20,7 @@
 #include <cstring>
 #include <gtest/gtest.h>
 #include <memory>
+#include <random>
 #include <string>
 
 using namespace fovea;
@@ -557,4 +558,55 @@ TEST(RayLattice, markSamplesInMarksExactlyTheRaysWithASampleInTheBoxAndRaysMeeti
         EXPECT_EQ(window.y1, bound.y1) << yaw;
     }
     EXPECT_GT(marked, 500);
+}
+
+TEST(RayLattice, markReadsOfManyBoxesMarksWhatMarkingEachBoxDoes) {
+    // A progressive update marks a part's rays for all its changed boxes in one pass, each ray
+    // tested once against the earliest first slice of the boxes it can read; against marking
+    // box by box, with overlapping boxes at many depths and rays stopped all along.
+    Volume volume = fovea::testing::seededVolume({40, 36, 30}, VoxelType::U8, 3);
+    const LayeredVolume held = LayeredVolume::fromVolume(volume, Layout(volume.info.dims, {}));
+    std::mt19937 random(7);
+    int64_t marked = 0, unmarked = 0;
+    for (const auto& [yaw, pitch] : {std::pair{0.0, 0.0}, {30.0, 20.0}, {120.0, -35.0}}) {
+        const ShearWarp sw(held, testTf(), makeView(yaw, pitch, 64, 64), exact());
+        const int w = sw.intermediateWidth(), h = sw.intermediateHeight();
+        std::vector<int32_t> stops(static_cast<size_t>(w) * h);
+        for (int32_t& s : stops) {
+            const int r = static_cast<int>(random() % 40);
+            s = r < 4 ? kStopsNever : r < 6 ? -1 : r - 6;
+        }
+        for (int trial = 0; trial < 20; ++trial) {
+            std::vector<Box> boxes;
+            const int n = 1 + static_cast<int>(random() % 12);
+            for (int b = 0; b < n; ++b) {
+                Box box;
+                for (int a = 0; a < 3; ++a) {
+                    box.origin[a] = static_cast<int64_t>(random() % 44) - 2;
+                    box.size[a] = static_cast<int64_t>(random() % 16);
+                }
+                boxes.push_back(box);
+            }
+            for (const std::vector<int32_t>* s : {&stops, static_cast<decltype(&stops)>(nullptr)}) {
+                RayMask each, all, shared;
+                each.reset(w, h);
+                all.reset(w, h);
+                shared.reset(w, h);
+                bool eachMarked = false;
+                for (const Box& box : boxes) eachMarked |= sw.markReads(box, each, s);
+                EXPECT_EQ(sw.markReads(boxes, all, s), eachMarked);
+                EXPECT_EQ(all.any, each.any);
+                EXPECT_TRUE(all.bits == each.bits) << yaw << " trial " << trial;
+                // Two threads' shares of the rows mark the same rays together.
+                bool sharedMarked = false;
+                for (int t = 0; t < 2; ++t) sharedMarked |= sw.markReads(boxes, shared, s, {t, 2});
+                EXPECT_EQ(sharedMarked, eachMarked);
+                EXPECT_TRUE(shared.bits == each.bits) << yaw << " trial " << trial;
+                for (const uint64_t word : each.bits) marked += __builtin_popcountll(word);
+                unmarked += static_cast<int64_t>(each.bits.size()) * 64;
+            }
+        }
+    }
+    EXPECT_GT(marked, 10000);
+    EXPECT_GT(unmarked, 2 * marked);
 }

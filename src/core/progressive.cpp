@@ -356,26 +356,27 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     masks_.resize(parts);
     for (RayMask& mask : masks_) mask.reset(sw.intermediateWidth(), sw.intermediateHeight());
     const int threads = std::clamp(options_.threads, 1, 64);
+    // Part i's changed boxes that it reads.
+    std::vector<std::vector<Box>> reads(parts);
+    if (!all_)
+        for (size_t p = 0; p < parts; ++p) {
+            const Box s = sw.voxelsRead(samples_[p]);
+            const bool hasInner = p < static_cast<size_t>(L);
+            const Box skip = hasInner ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
+            for (const Box& changed : changed_) {
+                if (!intersects(changed, s)) continue;
+                const Box read = intersection(changed, s);
+                if (hasInner && inside(read, skip)) continue;
+                if (hasInner)
+                    eachBoxOfDifference(read, skip, [&](const Box& b) { reads[p].push_back(b); });
+                else
+                    reads[p].push_back(read);
+            }
+        }
     // Marks part i's rays of the rows of `share`; whether it marked any.
     auto markPart = [&](int i, const RowShare& share) {
         const size_t p = static_cast<size_t>(i);
-        const Box s = sw.voxelsRead(samples_[p]);
-        RayMask& mask = masks_[p];
-        const Box skip = i < L ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
-        bool marked = false;
-        for (const Box& changed : changed_) {
-            if (!intersects(changed, s)) continue;
-            const Box read = intersection(changed, s);
-            if (i < L && inside(read, skip)) continue;
-            const std::vector<int32_t>* stops = occlude ? &stops_[p] : noStops;
-            if (i < L)
-                eachBoxOfDifference(read, skip, [&](const Box& b) {
-                    marked |= sw.markReads(b, mask, stops, share);
-                });
-            else
-                marked |= sw.markReads(read, mask, stops, share);
-        }
-        return marked;
+        return sw.markReads(reads[p], masks_[p], occlude ? &stops_[p] : noStops, share);
     };
     if (!all_ && threads == 1) {
         for (int i = 0; i <= L; ++i) {

@@ -1640,8 +1640,7 @@ Box ShearWarp::voxelsUnread(const Box& inner, const Box& outer) const {
     return r;
 }
 
-bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops,
-                          const RowShare& share) const {
+bool ShearWarp::readsOf(const Box& box, ReadRect& r) const {
     int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
     for (int a = 0; a < 3; ++a) {
         const int obj = axis_[a];
@@ -1657,41 +1656,154 @@ bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
                   fiMax = std::max(floorI_[k0], floorI_[k1]);
     const int64_t fjMin = std::min(floorJ_[k0], floorJ_[k1]),
                   fjMax = std::max(floorJ_[k0], floorJ_[k1]);
-    if (!stops)
-        return rays.add(lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin, share);
-    // The box's first slice in traversal order.
-    const int64_t first = forward_ ? lo[2] : n_[2] - hi[2];
-    const int64_t ua = std::max<int64_t>(lo[0] - 1 - fiMax, 0),
-                  ub = std::min<int64_t>(hi[0] - fiMin, width_);
-    const int64_t va = std::max<int64_t>(lo[1] - 1 - fjMax, 0),
-                  vb = std::min<int64_t>(hi[1] - fjMin, height_);
+    r = {lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin,
+         forward_ ? lo[2] : n_[2] - hi[2]};
+    return true;
+}
+
+namespace {
+
+// Sets the bits of row `row` of a RayMask for the rays u of [ua, ub) with stop[u] >= first (they
+// had not stopped before slice `first`); whether it set any.
+bool markNotStoppedBefore(const int32_t* stop, uint64_t* row, int64_t ua, int64_t ub,
+                          int64_t first) {
+    bool marked = false;
+    int64_t u = ua;
+#if defined(__SSE2__)
+    // Four rays a compare: a row of a shell's projection is hundreds of them.
+    const __m128i before = _mm_set1_epi32(static_cast<int32_t>(first - 1));
+    uint64_t any = 0;
+    for (; u + 4 <= ub; u += 4) {
+        const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
+        const uint64_t bits =
+            static_cast<uint64_t>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, before))));
+        const int at = static_cast<int>(u & 63);
+        row[u >> 6] |= bits << at;
+        // Bits past the word go to the next (rows are padded with one).
+        if (at > 60) row[(u >> 6) + 1] |= bits >> (64 - at);
+        any |= bits;
+    }
+    marked = any != 0;
+#endif
+    for (; u < ub; ++u)
+        if (stop[u] >= first) {
+            row[u >> 6] |= uint64_t{1} << (u & 63);
+            marked = true;
+        }
+    return marked;
+}
+
+} // namespace
+
+bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops,
+                          const RowShare& share) const {
+    ReadRect r;
+    if (!readsOf(box, r)) return false;
+    if (!stops) return rays.add(r.u0, r.u1, r.v0, r.v1, share);
+    const int64_t ua = std::max<int64_t>(r.u0, 0), ub = std::min<int64_t>(r.u1, width_);
+    const int64_t va = std::max<int64_t>(r.v0, 0), vb = std::min<int64_t>(r.v1, height_);
     bool marked = false;
     share.forRows(va, vb, [&](int64_t v) {
-        const int32_t* stop = stops->data() + v * width_;
-        uint64_t* row = rays.bits.data() + v * rays.words;
-        int64_t u = ua;
+        marked |= markNotStoppedBefore(stops->data() + v * width_,
+                                       rays.bits.data() + v * rays.words, ua, ub, r.first);
+    });
+    if (marked && share.whole()) rays.any = true;
+    return marked;
+}
+
+bool ShearWarp::markReads(const std::vector<Box>& boxes, RayMask& rays,
+                          const std::vector<int32_t>* stops, const RowShare& share) const {
+    if (!stops) {
+        bool marked = false;
+        for (const Box& box : boxes) marked |= markReads(box, rays, nullptr, share);
+        return marked;
+    }
+    // Each box's rays, clipped. A ray several boxes share is tested once, against the earliest
+    // first slice of them (it had not stopped before one exactly when it had not stopped before
+    // that one): per row, the boxes' spans are painted latest first slice first into a row of
+    // thresholds, then the row's rays are compared with them in one pass.
+    std::vector<ReadRect> rects;
+    rects.reserve(boxes.size());
+    int64_t va = height_, vb = 0;
+    for (const Box& box : boxes) {
+        ReadRect r;
+        if (!readsOf(box, r)) continue;
+        r.u0 = std::max<int64_t>(r.u0, 0);
+        r.u1 = std::min<int64_t>(r.u1, width_);
+        r.v0 = std::max<int64_t>(r.v0, 0);
+        r.v1 = std::min<int64_t>(r.v1, height_);
+        if (r.u0 >= r.u1 || r.v0 >= r.v1) continue;
+        va = std::min(va, r.v0);
+        vb = std::max(vb, r.v1);
+        rects.push_back(r);
+    }
+    std::sort(rects.begin(), rects.end(),
+              [](const ReadRect& a, const ReadRect& b) { return a.first > b.first; });
+    // Per ray of the row, the last slice before the first one it must not have stopped before
+    // (first - 1 >= -1); kNone where no box is read: no stop is greater.
+    constexpr int32_t kNone = std::numeric_limits<int32_t>::max();
+    std::vector<int32_t> before(static_cast<size_t>(width_), kNone);
+    auto paint = [&](int64_t u0, int64_t u1, int32_t value) {
+        int32_t* p = before.data();
+        int64_t u = u0;
 #if defined(__SSE2__)
-        // Four rays a compare: a row of a shell's projection is hundreds of them, and a change
-        // is many boxes over the same rows.
-        const __m128i before = _mm_set1_epi32(static_cast<int32_t>(first - 1));
+        const __m128i v4 = _mm_set1_epi32(value);
+        for (; u + 4 <= u1; u += 4) _mm_storeu_si128(reinterpret_cast<__m128i*>(p + u), v4);
+#endif
+        for (; u < u1; ++u) p[u] = value;
+    };
+    // Rows between two consecutive ends of the boxes' rows meet the same boxes: their row of
+    // thresholds is painted once.
+    std::vector<int64_t> ends;
+    for (const ReadRect& r : rects) {
+        ends.push_back(r.v0);
+        ends.push_back(r.v1);
+    }
+    std::sort(ends.begin(), ends.end());
+    int64_t paintedTo = -1;      // `before` holds the rows [.., paintedTo) meet
+    int64_t ua = width_, ub = 0; // and is painted over [ua, ub)
+    bool marked = false;
+    share.forRows(va, vb, [&](int64_t v) {
+        const auto next = std::upper_bound(ends.begin(), ends.end(), v);
+        const int64_t to = next == ends.end() ? vb : *next;
+        if (to != paintedTo) {
+            paintedTo = to;
+            if (ua < ub) paint(ua, ub, kNone);
+            ua = width_;
+            ub = 0;
+            for (const ReadRect& r : rects) {
+                if (v < r.v0 || v >= r.v1) continue;
+                paint(r.u0, r.u1, static_cast<int32_t>(r.first - 1));
+                ua = std::min(ua, r.u0);
+                ub = std::max(ub, r.u1);
+            }
+        }
+        if (ua >= ub) return;
+        const int32_t* stop = stops->data() + v * width_;
+        const int32_t* last = before.data();
+        uint64_t* row = rays.bits.data() + v * rays.words;
         uint64_t any = 0;
-        for (; u + 4 <= ub; u += 4) {
-            const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
-            const uint64_t bits = static_cast<uint64_t>(
-                _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, before))));
-            const int at = static_cast<int>(u & 63);
-            row[u >> 6] |= bits << at;
-            // Bits past the word go to the next (rows are padded with one).
-            if (at > 60) row[(u >> 6) + 1] |= bits >> (64 - at);
+        // A word of the mask at a time, from four rays a compare (groups of four from a
+        // multiple of four, so that a group never straddles two words).
+        int64_t u = ua;
+        while (u < ub) {
+            const int64_t q = u >> 6, end = std::min(ub, (q + 1) * 64);
+            uint64_t bits = 0;
+#if defined(__SSE2__)
+            for (; (u & 3) && u < end; ++u) bits |= uint64_t{stop[u] > last[u]} << (u & 63);
+            for (; u + 4 <= end; u += 4) {
+                const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
+                const __m128i b4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(last + u));
+                bits |= static_cast<uint64_t>(
+                            _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, b4))))
+                        << (u & 63);
+            }
+#endif
+            for (; u < end; ++u) bits |= uint64_t{stop[u] > last[u]} << (u & 63);
+            row[q] |= bits;
             any |= bits;
         }
         marked |= any != 0;
-#endif
-        for (; u < ub; ++u)
-            if (stop[u] >= first) {
-                row[u >> 6] |= uint64_t{1} << (u & 63);
-                marked = true;
-            }
     });
     if (marked && share.whole()) rays.any = true;
     return marked;

@@ -139,6 +139,9 @@ public:
     // Only rows of `share`; returns whether it marked a ray, and sets rays.any as RayMask::add.
     bool markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops = nullptr,
                    const RowShare& share = {}) const;
+    // markReads for each of `boxes`, the same rays, each tested once.
+    bool markReads(const std::vector<Box>& boxes, RayMask& rays,
+                   const std::vector<int32_t>* stops = nullptr, const RowShare& share = {}) const;
     // The bounding window of the rays with a sample in sample box `samples` (empty for none).
     PixelWindow raysMeeting(const Box& samples) const;
     // Adds to `rays` every ray with a sample in sample box `samples` (slice by slice, so the
@@ -162,6 +165,12 @@ private:
                     const PartRender& part, bool cleared, RenderStats& stats) const;
     void warpRows(const Image& intermediate, Image& out, int y0, int y1,
                   const PixelWindow* changed) const;
+    // The rays [u0, u1) x [v0, v1) (not clipped) that may read a voxel of `box`, and the box's
+    // first slice in traversal order (markReads); false where the box misses the domain.
+    struct ReadRect {
+        int64_t u0 = 0, u1 = 0, v0 = 0, v1 = 0, first = 0;
+    };
+    bool readsOf(const Box& box, ReadRect& rect) const;
 
     const LayeredVolume& volume_;
     std::shared_ptr<const ClassifyTable> tableRef_; // shared between frames alike
