@@ -217,6 +217,52 @@ void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std:
             }
 }
 
+// f(a, b) for each run [a, b) of set bits of a mask row in [ua, ub).
+template <typename F> void forRunsOfBits(const uint64_t* bits, int ua, int ub, F&& f) {
+    for (int q = ua >> 6; q <= (ub - 1) >> 6; ++q)
+        for (uint64_t m = bits[q]; m;) {
+            const int lo = __builtin_ctzll(m);
+            const uint64_t rest = ~(m >> lo);
+            const int len = rest ? __builtin_ctzll(rest) : 64 - lo;
+            const int a = std::max(q * 64 + lo, ua), e = std::min(q * 64 + lo + len, ub);
+            if (a < e) f(a, e);
+            m &= len + lo >= 64 ? 0 : ~uint64_t{0} << (lo + len);
+        }
+}
+
+#if defined(__SSE2__)
+// Pixels [ua, ub) of a row composed (with `bits`, only those set in it): the inner image's,
+// then for each of `shells` shells inside out, its front over that over its back (the
+// operations of composeUnder and composeOver, in their order). With kShells the count known
+// (0: not), the shells' rows stay in registers.
+template <size_t kShells>
+void composeRow(const Rgba* const* fronts, const Rgba* const* backs, size_t shells,
+                const Rgba* inner, Rgba* out, int ua, int ub, const uint64_t* bits) {
+    std::array<const Rgba*, kShells == 0 ? 1 : kShells> f{}, b{};
+    for (size_t n = 0; n < kShells; ++n) {
+        f[n] = fronts[n];
+        b[n] = backs[n];
+    }
+    auto span = [&](int a, int e) {
+        for (int u = a; u < e; ++u) {
+            __m128 c = loadPixel(inner[u]);
+            if constexpr (kShells == 0) {
+                for (size_t n = 0; n < shells; ++n)
+                    c = overLanes(overLanes(loadPixel(fronts[n][u]), c), loadPixel(backs[n][u]));
+            } else {
+                for (size_t n = 0; n < kShells; ++n)
+                    c = overLanes(overLanes(loadPixel(f[n][u]), c), loadPixel(b[n][u]));
+            }
+            storePixel(out[u], c);
+        }
+    };
+    if (bits)
+        forRunsOfBits(bits, ua, ub, span);
+    else
+        span(ua, ub);
+}
+#endif
+
 } // namespace
 
 void ProgressiveRenderer::markPaths(const ShearWarp& sw, size_t p) {
@@ -594,7 +640,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     // The composition of pixels [ua, ub) of row v, pixel by pixel: what composeUnder,
     // composeOver (composeMax) do image by image, the same operations in the same order.
     constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
-    auto composeSpan = [&](int v, int ua, int ub) {
+    // With `bits`, only the pixels set in that mask row.
+    auto composeSpan = [&](int v, int ua, int ub, const uint64_t* bits) {
 #if defined(__SSE2__)
         if (!mip && shown.size() <= kMaxShown) {
             // The row's pixels of each image, inside out.
@@ -603,37 +650,59 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 fronts[n] = &front_[shown[n]].at(0, v);
                 backs[n] = &back_[shown[n]].at(0, v);
             }
-            const Rgba* inner = &front_[static_cast<size_t>(L)].at(0, v);
+            const Rgba* in = &front_[static_cast<size_t>(L)].at(0, v);
             Rgba* out = &composed_.at(0, v);
-            for (int u = ua; u < ub; ++u) {
-                __m128 c = loadPixel(inner[u]);
-                for (size_t n = 0; n < shown.size(); ++n)
-                    c = overLanes(overLanes(loadPixel(fronts[n][u]), c), loadPixel(backs[n][u]));
-                storePixel(out[u], c);
+            const size_t n = shown.size();
+            const Rgba* const* f = fronts.data();
+            const Rgba* const* b = backs.data();
+            // Shells with samples are few (those the fovea's ROI did not reach the border in).
+            switch (n) {
+            case 1:
+                composeRow<1>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 2:
+                composeRow<2>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 3:
+                composeRow<3>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 4:
+                composeRow<4>(f, b, n, in, out, ua, ub, bits);
+                break;
+            default:
+                composeRow<0>(f, b, n, in, out, ua, ub, bits);
+                break;
             }
             return;
         }
 #endif
-        for (int u = ua; u < ub; ++u) {
-            Rgba c = front_[static_cast<size_t>(L)].at(u, v);
-            for (const size_t p : shown) {
-                const Rgba& f = front_[p].at(u, v);
-                const Rgba& b = back_[p].at(u, v);
-                if (mip) {
-                    c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
-                         std::max(c.a, f.a)};
-                    c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
-                         std::max(c.a, b.a)};
-                } else {
-                    c = over(over(f, c), b);
+        auto span = [&](int a, int e) {
+            for (int u = a; u < e; ++u) {
+                Rgba c = front_[static_cast<size_t>(L)].at(u, v);
+                for (const size_t p : shown) {
+                    const Rgba& f = front_[p].at(u, v);
+                    const Rgba& b = back_[p].at(u, v);
+                    if (mip) {
+                        c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
+                             std::max(c.a, f.a)};
+                        c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
+                             std::max(c.a, b.a)};
+                    } else {
+                        c = over(over(f, c), b);
+                    }
                 }
+                composed_.at(u, v) = c;
             }
-            composed_.at(u, v) = c;
-        }
+        };
+        if (bits)
+            forRunsOfBits(bits, ua, ub, span);
+        else
+            span(ua, ub);
     };
     auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
-        share.forRows(win.y0, win.y1,
-                      [&](int64_t v) { composeSpan(static_cast<int>(v), win.x0, win.x1); });
+        share.forRows(win.y0, win.y1, [&](int64_t v) {
+            composeSpan(static_cast<int>(v), win.x0, win.x1, nullptr);
+        });
     };
     if (full && threads > 1) {
         // Rows shared over the threads, into the kept image.
@@ -665,17 +734,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     if (window.empty()) return image_;
     auto composeChanged = [&](const RowShare& share) {
         share.forRows(window.y0, window.y1, [&](int64_t row) {
-            const uint64_t* bits = changedPixels_.row(static_cast<int>(row));
-            for (int64_t q = window.x0 >> 6; q <= (window.x1 - 1) >> 6; ++q)
-                for (uint64_t m = bits[q]; m;) {
-                    // A run of set bits at a time.
-                    const int lo = __builtin_ctzll(m);
-                    const uint64_t rest = ~(m >> lo);
-                    const int len = rest ? __builtin_ctzll(rest) : 64 - lo;
-                    composeSpan(static_cast<int>(row), static_cast<int>(q * 64 + lo),
-                                static_cast<int>(q * 64 + lo + len));
-                    m &= len + lo >= 64 ? 0 : ~uint64_t{0} << (lo + len);
-                }
+            const int v = static_cast<int>(row);
+            composeSpan(v, window.x0, window.x1, changedPixels_.row(v));
         });
     };
     if (threads == 1)
