@@ -198,57 +198,60 @@ TEST(Bricks, matchTheDefinitionWithHolesAndRevertedTiles) {
 TEST(Bricks, visibilityMasksUpdatedByAProgressiveUpdateEqualOnesBuiltAfresh) {
     const Store* store = mriStore();
     if (!store) GTEST_SKIP() << "ch2.nii.gz not installed (Debian package mricron-data)";
-    for (const bool skipEmpty : {true, false})
-        for (const Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine}) {
-            const FoveaRequest fovea{{100, 105, 75}, 50};
-            const Schedule schedule = makeSchedule(store->layout(), fovea, scheme);
-            NodeCache cache(*store);
-            LayeredVolume volume = makeLayeredVolume(*store);
-            RenderOptions options;
-            options.skipEmpty = skipEmpty;
-            options.threads = scheme == Scheme::RegionBased ? 1 : 2;
-            const View view = fovea::testing::makeView(30, 20, 64, 64);
-            int updated = 0;
-            const TransferFunction skin = transferFunctionPreset("mri-skin");
-            for (size_t i = 0; i < schedule.iterations.size(); ++i) {
-                const uint64_t before = volume.contentStamp();
-                for (const NodeKey& k : schedule.iterations[i])
-                    cache.insertFromStore(*store, k, &volume);
-                const std::string what = std::string(schemeName(scheme)) + " iteration " +
-                                         std::to_string(i + 1) +
-                                         (skipEmpty ? "" : ", without skipping");
-                // The kept masks are the last iteration's (same table, axes and options): they
-                // are updated where the content changed, in under half the bricks of the extent
-                // (unchanged, they are simply this content's).
-                volume.brickBins();
-                const LayeredVolume::BrickUpdate update = volume.lastBrickUpdate();
-                ASSERT_TRUE(update.changed) << what;
-                int64_t bricks = 1;
-                for (int a = 0; a < 3; ++a) bricks *= (volume.dims()[a] + 3) / 4;
-                const bool few = i > 0 && volume.contentStamp() != before &&
-                                 static_cast<int64_t>(update.changed->size()) * 2 < bricks;
-                std::vector<uint64_t> bits;
-                std::vector<int64_t> lo, hi;
-                {
-                    const ShearWarp sw(volume, skin, view, options);
-                    EXPECT_EQ(sw.masksUpdated(), few) << what;
-                    updated += sw.masksUpdated() ? 1 : 0;
-                    bits = sw.visibleMasks();
-                    lo = sw.visibleRowsLo();
-                    hi = sw.visibleRowsHi();
+    // Views along each principal axis: z (x is i, a run of bricks along x one mask row), x
+    // and y (x is k or j: each brick of a run in a mask row of its own).
+    for (const auto& [yaw, pitch] : {std::pair{30.0, 20.0}, {120.0, -35.0}, {0.0, 80.0}})
+        for (const bool skipEmpty : {true, false})
+            for (const Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine}) {
+                const FoveaRequest fovea{{100, 105, 75}, 50};
+                const Schedule schedule = makeSchedule(store->layout(), fovea, scheme);
+                NodeCache cache(*store);
+                LayeredVolume volume = makeLayeredVolume(*store);
+                RenderOptions options;
+                options.skipEmpty = skipEmpty;
+                options.threads = scheme == Scheme::RegionBased ? 1 : 2;
+                const View view = fovea::testing::makeView(yaw, pitch, 64, 64);
+                int updated = 0;
+                const TransferFunction skin = transferFunctionPreset("mri-skin");
+                for (size_t i = 0; i < schedule.iterations.size(); ++i) {
+                    const uint64_t before = volume.contentStamp();
+                    for (const NodeKey& k : schedule.iterations[i])
+                        cache.insertFromStore(*store, k, &volume);
+                    const std::string what =
+                        std::string(schemeName(scheme)) + " iteration " + std::to_string(i + 1) +
+                        (skipEmpty ? "" : ", without skipping") + ", yaw " + std::to_string(yaw);
+                    // The kept masks are the last iteration's (same table, axes and options): they
+                    // are updated where the content changed, in under half the bricks of the extent
+                    // (unchanged, they are simply this content's).
+                    volume.brickBins();
+                    const LayeredVolume::BrickUpdate update = volume.lastBrickUpdate();
+                    ASSERT_TRUE(update.changed) << what;
+                    int64_t bricks = 1;
+                    for (int a = 0; a < 3; ++a) bricks *= (volume.dims()[a] + 3) / 4;
+                    const bool few = i > 0 && volume.contentStamp() != before &&
+                                     static_cast<int64_t>(update.changed->size()) * 2 < bricks;
+                    std::vector<uint64_t> bits;
+                    std::vector<int64_t> lo, hi;
+                    {
+                        const ShearWarp sw(volume, skin, view, options);
+                        EXPECT_EQ(sw.masksUpdated(), few) << what;
+                        updated += sw.masksUpdated() ? 1 : 0;
+                        bits = sw.visibleMasks();
+                        lo = sw.visibleRowsLo();
+                        hi = sw.visibleRowsHi();
+                    }
+                    // Another transfer function's render takes the kept masks' place, so the next
+                    // is built over every brick.
+                    {
+                        const ShearWarp other(volume, transferFunctionPreset("mri-grey"), view,
+                                              options);
+                    }
+                    const ShearWarp built(volume, skin, view, options);
+                    EXPECT_FALSE(built.masksUpdated()) << what;
+                    EXPECT_EQ(bits, built.visibleMasks()) << what;
+                    EXPECT_EQ(lo, built.visibleRowsLo()) << what;
+                    EXPECT_EQ(hi, built.visibleRowsHi()) << what;
                 }
-                // Another transfer function's render takes the kept masks' place, so the next
-                // is built over every brick.
-                {
-                    const ShearWarp other(volume, transferFunctionPreset("mri-grey"), view,
-                                          options);
-                }
-                const ShearWarp built(volume, skin, view, options);
-                EXPECT_FALSE(built.masksUpdated()) << what;
-                EXPECT_EQ(bits, built.visibleMasks()) << what;
-                EXPECT_EQ(lo, built.visibleRowsLo()) << what;
-                EXPECT_EQ(hi, built.visibleRowsHi()) << what;
+                EXPECT_GT(updated, 0) << "no update went through the kept masks";
             }
-            EXPECT_GT(updated, 0) << "no update went through the kept masks";
-        }
 }

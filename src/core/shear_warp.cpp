@@ -401,20 +401,23 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             const uint32_t* const bins = brickBins.data();
             const ClassifyTable& table = *tableRef_;
             // Changed bricks come in runs along x (a cell's rows of bricks): the next of a run
-            // is one brick on, in the same mask row.
+            // is one brick on, in the same mask row where x is the i axis (else in the next).
             // (The bricks changed all lie inside the extent: LayeredVolume bins no others.)
             const int64_t xEnd = bEnd[0];
-            int64_t x = xEnd, bit = 0;
+            int64_t x = xEnd, bit = 0, row = 0;
             uint32_t prev = ~uint32_t{0};
             for (const uint32_t b : *update.changed) {
                 if (b == prev + 1 && x + 1 < xEnd) {
                     ++x;
                     bit += bx;
+                    row += rx;
+                    rows[row] = 1;
                 } else {
                     x = b % bgx;
                     const int64_t y = b % bgxy / bgx, z = b / bgxy;
                     bit = x * bx + y * by + z * bz + kMaskPad;
-                    rows[x * rx + y * ry + z * rz] = 1;
+                    row = x * rx + y * ry + z * rz;
+                    rows[row] = 1;
                 }
                 prev = b;
                 const uint32_t v = bins[b];
