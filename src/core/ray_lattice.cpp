@@ -131,6 +131,45 @@ float weightOf(int u, int a, int b) {
 
 } // namespace
 
+namespace {
+
+// A pixel column's lattice columns a <= u <= b and its weight between them.
+struct Column {
+    int a, b;
+    float t;
+};
+// A stretch of columns [first, last) (from a window's first column).
+struct Span {
+    int first, last;
+    bool operator==(const Span&) const = default;
+};
+// What fillBetweenLattice reuses from one call to the next on a thread (it is called per band
+// of rows, many times an update): the columns of the last lattice and width, and scratch rows.
+struct FillScratch {
+    RayLattice lattice{-1, 0, 0};
+    int width = -1;
+    std::vector<Column> columns; // per u of [0, width)
+    std::vector<Rgba> upper, lower;
+    std::vector<Span> spans, lowerSpans;
+};
+
+FillScratch& fillScratch(const RayLattice& lattice, int width) {
+    thread_local FillScratch s;
+    if (!(s.lattice == lattice) || s.width != width) {
+        s.lattice = lattice;
+        s.width = width;
+        s.columns.resize(static_cast<size_t>(width));
+        for (int u = 0; u < width; ++u) {
+            Column& c = s.columns[static_cast<size_t>(u)];
+            lattice.aroundColumn(u, width, c.a, c.b);
+            c.t = weightOf(u, c.a, c.b);
+        }
+    }
+    return s;
+}
+
+} // namespace
+
 void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWindow& window,
                         const RayMask* changed) {
     if (lattice.shift == 0) return;
@@ -141,25 +180,15 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
     // Each pixel from the four lattice pixels around it only (never from a pixel filled
     // before, so a window's fill is the whole image's there): the two lattice rows around a
     // stretch of rows interpolated along u into scratch rows, then between them along v.
-    struct Column {
-        int a, b;
-        float t;
-    };
     const int n = x1 - x0;
-    std::vector<Column> columns(static_cast<size_t>(n));
-    for (int u = x0; u < x1; ++u) {
-        Column& c = columns[static_cast<size_t>(u - x0)];
-        lattice.aroundColumn(u, w, c.a, c.b);
-        c.t = weightOf(u, c.a, c.b);
-    }
+    FillScratch& scratch = fillScratch(lattice, w);
+    const Column* const columns = scratch.columns.data() + x0; // columns[i]: column x0 + i
     // The stretches of columns [first, last) (from x0) redone between lattice rows c and d:
     // all, or (with `changed`) those with a changed lattice pixel around them. Lattice columns
     // are at most 2^shift apart, so a pixel's are within 2^shift - 1 of it.
-    struct Span {
-        int first, last;
-        bool operator==(const Span&) const = default;
-    };
-    std::vector<Span> spans, lowerSpans; // lowerSpans: those `lower` holds
+    std::vector<Span>& spans = scratch.spans;
+    std::vector<Span>& lowerSpans = scratch.lowerSpans; // those `lower` holds
+    lowerSpans.clear();
     const int reach = (1 << lattice.shift) - 1;
     auto spansOf = [&](int c, int d) {
         spans.clear();
@@ -187,17 +216,22 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
                 spans.push_back({first, last});
         }
     };
-    std::vector<Rgba> upper(static_cast<size_t>(n)), lower(upper.size());
-    auto alongU = [&](int row, std::vector<Rgba>& out) {
+    if (scratch.upper.size() < static_cast<size_t>(n)) scratch.upper.resize(static_cast<size_t>(n));
+    if (scratch.lower.size() < static_cast<size_t>(n)) scratch.lower.resize(static_cast<size_t>(n));
+    // Plain pointers from here: the pixel stores (__m128, which may alias anything) would
+    // otherwise reload the scratch vectors' data at every pixel.
+    Rgba* upper = scratch.upper.data();
+    Rgba* lower = scratch.lower.data();
+    auto alongU = [&](int row, const Span* first, const Span* last, Rgba* out) {
         const Rgba* r = &image.at(0, row);
-        for (const Span& span : spans)
-            for (int i = span.first; i < span.last; ++i) {
-                const Column& col = columns[static_cast<size_t>(i)];
+        for (const Span* span = first; span != last; ++span)
+            for (int i = span->first; i < span->last; ++i) {
+                const Column& col = columns[i];
 #if defined(__SSE2__)
-                storePixel(out[static_cast<size_t>(i)],
+                storePixel(out[i],
                            lerpLanes(loadPixel(r[col.a]), loadPixel(r[col.b]), _mm_set1_ps(col.t)));
 #else
-                out[static_cast<size_t>(i)] = lerp(r[col.a], r[col.b], col.t);
+                out[i] = lerp(r[col.a], r[col.b], col.t);
 #endif
             }
     };
@@ -211,35 +245,35 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
             v = end;
             continue;
         }
+        const Span* const first = spans.data();
+        const Span* const last = first + spans.size();
         if (done == c && spans == lowerSpans)
             std::swap(upper, lower);
         else
-            alongU(c, upper);
+            alongU(c, first, last, upper);
         if (d != c) {
-            alongU(d, lower);
+            alongU(d, first, last, lower);
             lowerSpans = spans;
         }
         done = c == d ? -1 : d;
         for (; v < end; ++v) {
             Rgba* out = &image.at(x0, v);
             if (c == d) { // a lattice row: all but its lattice pixels
-                for (const Span& span : spans)
-                    for (int i = span.first; i < span.last; ++i)
-                        if (columns[static_cast<size_t>(i)].a != columns[static_cast<size_t>(i)].b)
-                            out[i] = upper[static_cast<size_t>(i)];
+                for (const Span* span = first; span != last; ++span)
+                    for (int i = span->first; i < span->last; ++i)
+                        if (columns[i].a != columns[i].b) out[i] = upper[i];
                 continue;
             }
             const float t = weightOf(v, c, d);
 #if defined(__SSE2__)
             const __m128 t4 = _mm_set1_ps(t);
 #endif
-            for (const Span& span : spans)
-                for (int i = span.first; i < span.last; ++i) {
-                    const size_t at = static_cast<size_t>(i);
+            for (const Span* span = first; span != last; ++span)
+                for (int i = span->first; i < span->last; ++i) {
 #if defined(__SSE2__)
-                    storePixel(out[i], lerpLanes(loadPixel(upper[at]), loadPixel(lower[at]), t4));
+                    storePixel(out[i], lerpLanes(loadPixel(upper[i]), loadPixel(lower[i]), t4));
 #else
-                    out[i] = lerp(upper[at], lower[at], t);
+                    out[i] = lerp(upper[i], lower[i], t);
 #endif
                 }
         }
