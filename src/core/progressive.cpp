@@ -181,16 +181,38 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
     return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
 }
 
-// The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order.
+// The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order (kept
+// only grows: a coarse part's rays are a few thousand a render).
 void keepRays(const RayMask& mask, const Image& a, const Image* b, std::vector<Rgba>& kept) {
-    kept.clear();
-    for (int v = 0; v < mask.height; ++v)
+    size_t rays = 0;
+    for (const uint64_t word : mask.bits) rays += static_cast<size_t>(__builtin_popcountll(word));
+    if (b) rays *= 2;
+    if (kept.size() < rays) kept.resize(rays);
+    Rgba* out = kept.data();
+    const Rgba* pa = a.pixels().data();
+    const Rgba* pb = b ? b->pixels().data() : nullptr;
+    const size_t w = static_cast<size_t>(a.width());
+    for (int v = 0; v < mask.height; ++v) {
+        const uint64_t* row = mask.row(v);
+        const size_t at0 = static_cast<size_t>(v) * w;
         for (int64_t q = 0; q < mask.words; ++q)
-            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
-                const int u = static_cast<int>(q * 64 + __builtin_ctzll(m));
-                kept.push_back(a.at(u, v));
-                if (b) kept.push_back(b->at(u, v));
+            for (uint64_t m = row[q]; m; m &= m - 1) {
+                const size_t at = at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(m));
+                *out++ = pa[at];
+                if (pb) *out++ = pb[at];
             }
+    }
+}
+
+// Whether two pixels differ in any bit.
+inline bool differs(const Rgba& x, const Rgba& y) {
+#if defined(__SSE2__)
+    const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(&x));
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(&y));
+    return _mm_movemask_epi8(_mm_cmpeq_epi32(a, b)) != 0xffff;
+#else
+    return std::memcmp(&x, &y, sizeof x) != 0;
+#endif
 }
 
 // Of the rays keepRays kept, those whose pixel in `a` (in `b`) is not what it was, bit for bit.
@@ -198,23 +220,32 @@ void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std:
                  RayMask& changedA, RayMask& changedB) {
     changedA.reset(mask.width, mask.height);
     changedB.reset(mask.width, mask.height);
-    auto differs = [](const Rgba& x, const Rgba& y) { return std::memcmp(&x, &y, sizeof x) != 0; };
-    size_t i = 0;
-    for (int v = 0; v < mask.height; ++v)
-        for (int64_t q = 0; q < mask.words; ++q)
-            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
+    const Rgba* in = kept.data();
+    const Rgba* pa = a.pixels().data();
+    const Rgba* pb = b ? b->pixels().data() : nullptr;
+    const size_t w = static_cast<size_t>(a.width());
+    uint64_t anyA = 0, anyB = 0;
+    for (int v = 0; v < mask.height; ++v) {
+        const uint64_t* row = mask.row(v);
+        const size_t at0 = static_cast<size_t>(v) * w;
+        uint64_t* outA = changedA.bits.data() + static_cast<size_t>(v) * mask.words;
+        uint64_t* outB = changedB.bits.data() + static_cast<size_t>(v) * mask.words;
+        for (int64_t q = 0; q < mask.words; ++q) {
+            uint64_t bitsA = 0, bitsB = 0;
+            for (uint64_t m = row[q]; m; m &= m - 1) {
                 const int bit = __builtin_ctzll(m);
-                const int u = static_cast<int>(q * 64 + bit);
-                const size_t word = static_cast<size_t>(v * mask.words + q);
-                if (differs(a.at(u, v), kept[i++])) {
-                    changedA.bits[word] |= uint64_t{1} << bit;
-                    changedA.any = true;
-                }
-                if (b && differs(b->at(u, v), kept[i++])) {
-                    changedB.bits[word] |= uint64_t{1} << bit;
-                    changedB.any = true;
-                }
+                const size_t at = at0 + static_cast<size_t>(q * 64 + bit);
+                bitsA |= static_cast<uint64_t>(differs(pa[at], *in++)) << bit;
+                if (pb) bitsB |= static_cast<uint64_t>(differs(pb[at], *in++)) << bit;
             }
+            outA[q] = bitsA;
+            outB[q] = bitsB;
+            anyA |= bitsA;
+            anyB |= bitsB;
+        }
+    }
+    changedA.any = anyA != 0;
+    changedB.any = anyB != 0;
 }
 
 // f(a, b) for each run [a, b) of set bits of a mask row in [ua, ub).
@@ -500,19 +531,27 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             // The rays cut short here that now see more of this part than when they were cast.
             RayMask& mask = masks_[p];
             const RayMask& cut = cut_[p];
+            const float* now = transmit_.data();
+            const float* then = used_[p].data();
+            uint64_t added = 0;
             for (int v = 0; v < h; ++v) {
                 const uint64_t* c = cut.row(v);
                 uint64_t* m = mask.bits.data() + static_cast<size_t>(v) * mask.words;
-                for (int64_t q = 0; q < cut.words; ++q)
+                const size_t at0 = static_cast<size_t>(v) * w;
+                for (int64_t q = 0; q < cut.words; ++q) {
+                    uint64_t more = 0;
                     for (uint64_t bits = c[q] & ~m[q]; bits; bits &= bits - 1) {
-                        const int64_t u = q * 64 + __builtin_ctzll(bits);
-                        const size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(u);
-                        if (transmit_[at] > used_[p][at]) {
-                            m[q] |= uint64_t{1} << (u & 63);
-                            mask.any = true;
-                            dirty[p] = 1;
-                        }
+                        const int bit = __builtin_ctzll(bits);
+                        const size_t at = at0 + static_cast<size_t>(q * 64 + bit);
+                        more |= static_cast<uint64_t>(now[at] > then[at]) << bit;
                     }
+                    m[q] |= more;
+                    added |= more;
+                }
+            }
+            if (added) {
+                mask.any = true;
+                dirty[p] = 1;
             }
         }
         if (dirty[p] && !empty) {
@@ -530,14 +569,16 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                     used = transmit_;
                 } else {
                     const RayMask& mask = masks_[p];
+                    const float* now = transmit_.data();
+                    float* then = used.data();
                     for (int v = 0; v < h; ++v) {
                         const uint64_t* m = mask.row(v);
+                        const size_t at0 = static_cast<size_t>(v) * w;
                         for (int64_t q = 0; q < mask.words; ++q)
                             for (uint64_t bits = m[q]; bits; bits &= bits - 1) {
                                 const size_t at =
-                                    static_cast<size_t>(v) * w +
-                                    static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
-                                used[at] = transmit_[at];
+                                    at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
+                                then[at] = now[at];
                             }
                     }
                 }
@@ -606,11 +647,22 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             const PixelWindow next = sw.raysMeeting(samples_[p + 1]);
             const int x0 = std::max(next.x0 - kMargin, 0), x1 = std::min(next.x1 + kMargin, w);
             const Rgba* f = front_[p].pixels().data();
-            for (int v = std::max(next.y0 - kMargin, 0); v < std::min(next.y1 + kMargin, h); ++v)
-                for (size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(x0),
-                            end = static_cast<size_t>(v) * w + static_cast<size_t>(x1);
-                     at < end; ++at)
-                    transmit_[at] *= 1.0f - f[at].a;
+            float* t = transmit_.data();
+            for (int v = std::max(next.y0 - kMargin, 0); v < std::min(next.y1 + kMargin, h); ++v) {
+                size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(x0);
+                const size_t end = static_cast<size_t>(v) * w + static_cast<size_t>(x1);
+#if defined(__SSE2__)
+                // Four pixels' alphas gathered into one register: the same operations per lane.
+                const __m128 one = _mm_set1_ps(1.0f);
+                for (; at + 4 <= end; at += 4) {
+                    const __m128 ba01 = _mm_unpackhi_ps(loadPixel(f[at]), loadPixel(f[at + 1]));
+                    const __m128 ba23 = _mm_unpackhi_ps(loadPixel(f[at + 2]), loadPixel(f[at + 3]));
+                    const __m128 alpha = _mm_movehl_ps(ba23, ba01);
+                    _mm_storeu_ps(t + at, _mm_mul_ps(_mm_loadu_ps(t + at), _mm_sub_ps(one, alpha)));
+                }
+#endif
+                for (; at < end; ++at) t[at] *= 1.0f - f[at].a;
+            }
         }
         if (!dirty[p]) continue;
         if (empty) {
