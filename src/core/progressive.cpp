@@ -218,8 +218,13 @@ inline bool differs(const Rgba& x, const Rgba& y) {
 // Of the rays keepRays kept, those whose pixel in `a` (in `b`) is not what it was, bit for bit.
 void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std::vector<Rgba>& kept,
                  RayMask& changedA, RayMask& changedB) {
-    changedA.reset(mask.width, mask.height);
-    changedB.reset(mask.width, mask.height);
+    // Shaped as the mask, not cleared: every word is written below.
+    for (RayMask* m : {&changedA, &changedB}) {
+        m->width = mask.width;
+        m->height = mask.height;
+        m->words = mask.words;
+        m->bits.resize(mask.bits.size());
+    }
     const Rgba* in = kept.data();
     const Rgba* pa = a.pixels().data();
     const Rgba* pb = b ? b->pixels().data() : nullptr;

@@ -180,6 +180,20 @@ bool lastVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vec
     hi.assign(c.hi.begin(), c.hi.end());
     return true;
 }
+// The cache's masks themselves where they are this key's (no copy: a progressive update's
+// masks are the last frame's, updated, and that frame's are not asked for again), leaving the
+// cache empty; false, taking nothing, where they are not.
+bool takeVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
+                 std::vector<int64_t>& hi) {
+    VisibleCache& c = visibleCache();
+    const std::lock_guard lock(c.mutex);
+    if (!(c.key == key) || !key.table) return false;
+    std::swap(c.visible, visible);
+    std::swap(c.lo, lo);
+    std::swap(c.hi, hi);
+    c.key = VisibleKey{};
+    return true;
+}
 // Hands a finished frame's masks to the cache (no copy), and the cache's old ones back.
 void keepVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
                  std::vector<int64_t>& hi) {
@@ -382,7 +396,7 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
         const size_t words = brickRows * static_cast<size_t>(maskWords_);
         if (update.changed && update.from != 0 &&
             static_cast<int64_t>(update.changed->size()) * 2 < bEnd[0] * bEnd[1] * bEnd[2] &&
-            lastVisible(from, visible_, visibleLo_, visibleHi_) && visible_.size() == words &&
+            takeVisible(from, visible_, visibleLo_, visibleHi_) && visible_.size() == words &&
             visibleLo_.size() == brickRows && visibleHi_.size() == brickRows) {
             masksUpdated_ = true;
             std::vector<uint8_t> touched(brickRows, 0);
