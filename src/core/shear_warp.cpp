@@ -424,8 +424,10 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
                 if (b == prev + 1 && x + 1 < xEnd) {
                     ++x;
                     bit += bx;
-                    row += rx;
-                    rows[row] = 1;
+                    if (rx) {
+                        row += rx;
+                        rows[row] = 1;
+                    }
                 } else {
                     x = b % bgx;
                     const int64_t y = b % bgxy / bgx, z = b / bgxy;
