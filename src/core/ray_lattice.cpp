@@ -247,23 +247,34 @@ void fillBetweenLattice(Image& image, const RayLattice& lattice, const PixelWind
         }
         const Span* const first = spans.data();
         const Span* const last = first + spans.size();
+        if (c == d) {
+            // A lattice row: its other pixels from its lattice pixels, in place (they are read
+            // only at lattice columns, which are not written). `lower` stays as it was.
+            Rgba* row = &image.at(0, v);
+            Rgba* out = row + x0;
+            for (const Span* span = first; span != last; ++span)
+                for (int i = span->first; i < span->last; ++i) {
+                    const Column& col = columns[i];
+                    if (col.a == col.b) continue;
+#if defined(__SSE2__)
+                    storePixel(out[i], lerpLanes(loadPixel(row[col.a]), loadPixel(row[col.b]),
+                                                 _mm_set1_ps(col.t)));
+#else
+                    out[i] = lerp(row[col.a], row[col.b], col.t);
+#endif
+                }
+            v = end;
+            continue;
+        }
         if (done == c && spans == lowerSpans)
             std::swap(upper, lower);
         else
             alongU(c, first, last, upper);
-        if (d != c) {
-            alongU(d, first, last, lower);
-            lowerSpans = spans;
-        }
-        done = c == d ? -1 : d;
+        alongU(d, first, last, lower);
+        lowerSpans = spans;
+        done = d;
         for (; v < end; ++v) {
             Rgba* out = &image.at(x0, v);
-            if (c == d) { // a lattice row: all but its lattice pixels
-                for (const Span* span = first; span != last; ++span)
-                    for (int i = span->first; i < span->last; ++i)
-                        if (columns[i].a != columns[i].b) out[i] = upper[i];
-                continue;
-            }
             const float t = weightOf(v, c, d);
 #if defined(__SSE2__)
             const __m128 t4 = _mm_set1_ps(t);
