@@ -181,11 +181,35 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
     return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
 }
 
+// Set bits of a word (__builtin_popcountll is a libgcc call on the baseline x86-64).
+inline size_t bitCount(uint64_t x) {
+    x -= (x >> 1) & 0x5555555555555555u;
+    x = (x & 0x3333333333333333u) + ((x >> 2) & 0x3333333333333333u);
+    x = (x + (x >> 4)) & 0x0f0f0f0f0f0f0f0fu;
+    return static_cast<size_t>((x * 0x0101010101010101u) >> 56);
+}
+
+// `values` as `count` copies of `value` (keeping the allocation), four lanes a store.
+template <typename T> void fillWith(std::vector<T>& values, size_t count, T value) {
+    static_assert(sizeof(T) == 4);
+    values.resize(count);
+    T* p = values.data();
+    size_t i = 0;
+#if defined(__SSE2__)
+    uint32_t bits;
+    std::memcpy(&bits, &value, sizeof bits);
+    const __m128i four = _mm_set1_epi32(static_cast<int32_t>(bits));
+    for (; i + 4 <= count; i += 4) _mm_storeu_si128(reinterpret_cast<__m128i*>(p + i), four);
+#endif
+    for (; i < count; ++i) p[i] = value;
+}
+
 // The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order (kept
 // only grows: a coarse part's rays are a few thousand a render).
 void keepRays(const RayMask& mask, const Image& a, const Image* b, std::vector<Rgba>& kept) {
     size_t rays = 0;
-    for (const uint64_t word : mask.bits) rays += static_cast<size_t>(__builtin_popcountll(word));
+    for (const uint64_t word : mask.bits)
+        if (word) rays += bitCount(word);
     if (b) rays *= 2;
     if (kept.size() < rays) kept.resize(rays);
     Rgba* out = kept.data();
@@ -216,8 +240,16 @@ inline bool differs(const Rgba& x, const Rgba& y) {
 }
 
 // Of the rays keepRays kept, those whose pixel in `a` (in `b`) is not what it was, bit for bit.
+// Their bounding windows too (RayMask::window).
 void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std::vector<Rgba>& kept,
-                 RayMask& changedA, RayMask& changedB) {
+                 RayMask& changedA, RayMask& changedB, PixelWindow& windowA, PixelWindow& windowB) {
+    windowA = windowB = PixelWindow{mask.width, mask.height, 0, 0};
+    auto widen = [](PixelWindow& win, int v, int64_t q, uint64_t bits) {
+        win.x0 = std::min(win.x0, static_cast<int>(q * 64) + __builtin_ctzll(bits));
+        win.x1 = std::max(win.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(bits));
+        win.y0 = std::min(win.y0, v);
+        win.y1 = std::max(win.y1, v + 1);
+    };
     // Shaped as the mask, not cleared: every word is written below.
     for (RayMask* m : {&changedA, &changedB}) {
         m->width = mask.width;
@@ -245,6 +277,8 @@ void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std:
             }
             outA[q] = bitsA;
             outB[q] = bitsB;
+            if (bitsA) widen(windowA, v, q, bitsA);
+            if (bitsB) widen(windowB, v, q, bitsB);
             anyA |= bitsA;
             anyB |= bitsB;
         }
@@ -417,7 +451,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     const size_t pixels = static_cast<size_t>(w) * static_cast<size_t>(h);
     const bool occlude = options_.terminationTransmittance > 0 && sw.mode() != RenderMode::Mip;
     if (occlude) {
-        transmit_.assign(pixels, 1.0f);
+        fillWith(transmit_, pixels, 1.0f);
         cut_.resize(parts);
         used_.resize(parts);
         stops_.resize(parts);
@@ -425,8 +459,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             if (all_ || relattice[p] || cut_[p].width != w || cut_[p].height != h ||
                 used_[p].size() != pixels || stops_[p].size() != pixels) {
                 cut_[p].reset(w, h);
-                used_[p].assign(pixels, 1.0f);
-                stops_[p].assign(pixels, kStopsNever);
+                fillWith(used_[p], pixels, 1.0f);
+                fillWith(stops_[p], pixels, kStopsNever);
             }
     }
     // Which parts read changed data. A part reads its own samples' voxels (inside its outer
@@ -592,20 +626,21 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             // rays through empty space or behind opaque parts do not), for its fill and the
             // composition to redo only the pixels around those.
             const bool track = !all_ && !relattice[p] && lattices[p].shift > 0;
+            PixelWindow frontWindow, backWindow; // of the rays that changed
             if (track) keepRays(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_);
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
             if (track)
                 raysChanged(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_,
-                            frontRaysChanged_, backRaysChanged_);
+                            frontRaysChanged_, backRaysChanged_, frontWindow, backWindow);
             if (!all_ && lattices[p].shift == 0) addRays(masks_[p], changedPixels_);
             if (lattices[p].shift > 0) {
                 // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
                 PixelWindow fill{0, 0, w, h};
                 const int reach = (1 << lattices[p].shift) - 1;
                 if (track) {
-                    fill = unite(frontRaysChanged_.window(), backRaysChanged_.window());
+                    fill = unite(frontWindow, backWindow);
                     fill = fill.empty() ? PixelWindow{}
                                         : PixelWindow{fill.x0 - reach, fill.y0 - reach,
                                                       fill.x1 + reach, fill.y1 + reach};
