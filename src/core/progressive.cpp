@@ -602,25 +602,9 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 part.transmit = &transmit_;
                 part.cut = &cut_[p];
                 part.stops = &stops_[p];
-                // Remember what the parts in front let through when each ray was cast.
-                std::vector<float>& used = used_[p];
-                if (all_ || relattice[p]) {
-                    used = transmit_;
-                } else {
-                    const RayMask& mask = masks_[p];
-                    const float* now = transmit_.data();
-                    float* then = used.data();
-                    for (int v = 0; v < h; ++v) {
-                        const uint64_t* m = mask.row(v);
-                        const size_t at0 = static_cast<size_t>(v) * w;
-                        for (int64_t q = 0; q < mask.words; ++q)
-                            for (uint64_t bits = m[q]; bits; bits &= bits - 1) {
-                                const size_t at =
-                                    at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
-                                then[at] = now[at];
-                            }
-                    }
-                }
+                // Remember what the parts in front let through when each ray was cast (after
+                // a partial render, below, only for the rays it cut: used_ is read only there).
+                if (all_ || relattice[p]) used_[p] = transmit_;
             }
             // A coarse part redone in part: which of its rays come out other than they were (most
             // rays through empty space or behind opaque parts do not), for its fill and the
@@ -629,6 +613,23 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             PixelWindow frontWindow, backWindow; // of the rays that changed
             if (track) keepRays(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_);
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
+            if (occlude && !all_ && !relattice[p]) {
+                const RayMask& mask = masks_[p];
+                const RayMask& cut = cut_[p];
+                const float* now = transmit_.data(); // not changed by the render
+                float* then = used_[p].data();
+                for (int v = 0; v < h; ++v) {
+                    const uint64_t* m = mask.row(v);
+                    const uint64_t* c = cut.row(v);
+                    const size_t at0 = static_cast<size_t>(v) * w;
+                    for (int64_t q = 0; q < mask.words; ++q)
+                        for (uint64_t bits = m[q] & c[q]; bits; bits &= bits - 1) {
+                            const size_t at =
+                                at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
+                            then[at] = now[at];
+                        }
+                }
+            }
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
             if (track)

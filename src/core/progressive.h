@@ -79,8 +79,8 @@ private:
     // Makes fills_[p]'s paths and reach (when a coarse part first fills).
     void markPaths(const ShearWarp& sw, size_t p);
     // Occlusion (with early termination): per pixel, what the front images of the parts outside
-    // the one being rendered let through; per part, the rays that cut short and what was let
-    // through when each ray was last cast.
+    // the one being rendered let through; per part, the rays that cut short and (where they
+    // are) what was let through when each ray was last cast.
     std::vector<float> transmit_;
     std::vector<RayMask> cut_;
     std::vector<std::vector<float>> used_;
