@@ -206,6 +206,56 @@ void keepVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vec
 }
 } // namespace
 
+namespace {
+// Where a progressive update's changed bricks go in the kept masks (see the constructor).
+struct BrickPlaces {
+    uint32_t bgx, bgxy; // brick grid: x, x·y
+    int64_t xEnd;       // bricks along x inside the extent
+    int64_t bx, by, bz; // a brick's first bit, per brick along x, y, z
+    int64_t rx, ry, rz; // a brick's mask row, per brick along x, y, z
+    int64_t pad;        // bits before a mask row's first brick
+    uint64_t* words;    // the masks
+    uint8_t* rows;      // per mask row: redone
+};
+// Sets or clears each changed brick's bits: a function of its own so that its loop keeps its
+// few values in registers (in the constructor most of them lived on the stack). Changed bricks
+// come in runs along x (a cell's rows of bricks): the next of a run is one brick on, in the same
+// mask row where x is the i axis (kXIsI), else in the next.
+template <bool kXIsI, bool kSkip>
+__attribute__((noinline)) void
+updateChangedBricks(const BrickPlaces& g, const std::vector<uint32_t>& changed,
+                    const uint32_t* bins, const ClassifyTable& table) {
+    const int64_t step = kXIsI ? int64_t{1} << LayeredVolume::kBrickShift : g.bx;
+    uint64_t* const words = g.words;
+    const int64_t xEnd = g.xEnd;
+    int64_t x = xEnd, bit = 0, row = 0;
+    uint32_t prev = ~uint32_t{0};
+    for (const uint32_t b : changed) {
+        if (b == prev + 1 && x + 1 < xEnd) {
+            ++x;
+            bit += step;
+            if constexpr (!kXIsI) {
+                row += g.rx;
+                g.rows[row] = 1;
+            }
+        } else {
+            x = b % g.bgx;
+            const int64_t y = b % g.bgxy / g.bgx, z = b / g.bgxy;
+            bit = x * g.bx + y * g.by + z * g.bz + g.pad;
+            row = x * g.rx + y * g.ry + z * g.rz;
+            g.rows[row] = 1;
+        }
+        prev = b;
+        const uint32_t v = bins[b];
+        const int first = static_cast<int>(v & 0xffff), last = static_cast<int>(v >> 16);
+        const bool on = first <= last && (!kSkip || !table.transparentBins(first, last));
+        const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
+        uint64_t& word = words[bit >> 6];
+        word = on ? word | mask : word & ~mask;
+    }
+}
+} // namespace
+
 ShearWarp::~ShearWarp() {
     if (!visible_.empty())
         keepVisible(
@@ -400,49 +450,36 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
             visibleLo_.size() == brickRows && visibleHi_.size() == brickRows) {
             masksUpdated_ = true;
             std::vector<uint8_t> touched(brickRows, 0);
-            // In plain locals (not arrays in memory that the stores below could alias), so that
-            // they stay in registers. Brick grids fit 32 bits (bricks are numbered by uint32_t).
-            const uint32_t bgx = static_cast<uint32_t>(bg[0]),
-                           bgxy = bgx * static_cast<uint32_t>(bg[1]);
+            // Brick grids fit 32 bits (bricks are numbered by uint32_t).
+            const uint32_t bgx = static_cast<uint32_t>(bg[0]);
             int64_t rowStride[3]; // a brick's mask row: (brick k, brick j)
             rowStride[axis_[0]] = 0;
             rowStride[axis_[1]] = 1;
             rowStride[axis_[2]] = brickRowsJ_;
-            const int64_t bx = bitStride[0], by = bitStride[1], bz = bitStride[2];
-            const int64_t rx = rowStride[0], ry = rowStride[1], rz = rowStride[2];
-            uint64_t* const maskWords = visible_.data();
-            uint8_t* const rows = touched.data();
-            const uint32_t* const bins = brickBins.data();
-            const ClassifyTable& table = *tableRef_;
-            // Changed bricks come in runs along x (a cell's rows of bricks): the next of a run
-            // is one brick on, in the same mask row where x is the i axis (else in the next).
+            const BrickPlaces places{bgx,
+                                     bgx * static_cast<uint32_t>(bg[1]),
+                                     bEnd[0],
+                                     bitStride[0],
+                                     bitStride[1],
+                                     bitStride[2],
+                                     rowStride[0],
+                                     rowStride[1],
+                                     rowStride[2],
+                                     kMaskPad,
+                                     visible_.data(),
+                                     touched.data()};
             // (The bricks changed all lie inside the extent: LayeredVolume bins no others.)
-            const int64_t xEnd = bEnd[0];
-            int64_t x = xEnd, bit = 0, row = 0;
-            uint32_t prev = ~uint32_t{0};
-            for (const uint32_t b : *update.changed) {
-                if (b == prev + 1 && x + 1 < xEnd) {
-                    ++x;
-                    bit += bx;
-                    if (rx) {
-                        row += rx;
-                        rows[row] = 1;
-                    }
-                } else {
-                    x = b % bgx;
-                    const int64_t y = b % bgxy / bgx, z = b / bgxy;
-                    bit = x * bx + y * by + z * bz + kMaskPad;
-                    row = x * rx + y * ry + z * rz;
-                    rows[row] = 1;
-                }
-                prev = b;
-                const uint32_t v = bins[b];
-                const int first = static_cast<int>(v & 0xffff), last = static_cast<int>(v >> 16);
-                const bool on = first <= last && (!skip || !table.transparentBins(first, last));
-                const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
-                uint64_t& word = maskWords[bit >> 6];
-                word = on ? word | mask : word & ~mask;
-            }
+            const std::vector<uint32_t>& changed = *update.changed;
+            const ClassifyTable& table = *tableRef_;
+            const bool xIsI = axis_[0] == 0;
+            if (xIsI && skip)
+                updateChangedBricks<true, true>(places, changed, brickBins.data(), table);
+            else if (xIsI)
+                updateChangedBricks<true, false>(places, changed, brickBins.data(), table);
+            else if (skip)
+                updateChangedBricks<false, true>(places, changed, brickBins.data(), table);
+            else
+                updateChangedBricks<false, false>(places, changed, brickBins.data(), table);
             for (size_t r = 0; r < brickRows; ++r)
                 if (touched[r]) rowSpan(r);
         } else {
