@@ -199,6 +199,9 @@ template <typename T> void fillWith(std::vector<T>& values, size_t count, T valu
     uint32_t bits;
     std::memcpy(&bits, &value, sizeof bits);
     const __m128i four = _mm_set1_epi32(static_cast<int32_t>(bits));
+    for (; i + 16 <= count; i += 16)
+        for (int k = 0; k < 16; k += 4)
+            _mm_storeu_si128(reinterpret_cast<__m128i*>(p + i + k), four);
     for (; i + 4 <= count; i += 4) _mm_storeu_si128(reinterpret_cast<__m128i*>(p + i), four);
 #endif
     for (; i < count; ++i) p[i] = value;
@@ -216,16 +219,22 @@ void keepRays(const RayMask& mask, const Image& a, const Image* b, std::vector<R
     const Rgba* pa = a.pixels().data();
     const Rgba* pb = b ? b->pixels().data() : nullptr;
     const size_t w = static_cast<size_t>(a.width());
-    for (int v = 0; v < mask.height; ++v) {
-        const uint64_t* row = mask.row(v);
-        const size_t at0 = static_cast<size_t>(v) * w;
-        for (int64_t q = 0; q < mask.words; ++q)
-            for (uint64_t m = row[q]; m; m &= m - 1) {
-                const size_t at = at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(m));
-                *out++ = pa[at];
-                if (pb) *out++ = pb[at];
-            }
-    }
+    auto keep = [&]<bool kBack>() {
+        for (int v = 0; v < mask.height; ++v) {
+            const uint64_t* row = mask.row(v);
+            const size_t at0 = static_cast<size_t>(v) * w;
+            for (int64_t q = 0; q < mask.words; ++q)
+                for (uint64_t m = row[q]; m; m &= m - 1) {
+                    const size_t at = at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(m));
+                    *out++ = pa[at];
+                    if constexpr (kBack) *out++ = pb[at];
+                }
+        }
+    };
+    if (pb)
+        keep.template operator()<true>();
+    else
+        keep.template operator()<false>();
 }
 
 // Whether two pixels differ in any bit.
@@ -314,6 +323,7 @@ void composeRow(const Rgba* const* fronts, const Rgba* const* backs, size_t shel
         b[n] = backs[n];
     }
     auto span = [&](int a, int e) {
+#pragma GCC unroll 2
         for (int u = a; u < e; ++u) {
             __m128 c = loadPixel(inner[u]);
             if constexpr (kShells == 0) {
