@@ -181,41 +181,167 @@ PixelWindow unite(const PixelWindow& a, const PixelWindow& b) {
     return {std::min(a.x0, b.x0), std::min(a.y0, b.y0), std::max(a.x1, b.x1), std::max(a.y1, b.y1)};
 }
 
-// The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order.
+// Set bits of a word (__builtin_popcountll is a libgcc call on the baseline x86-64).
+inline size_t bitCount(uint64_t x) {
+    x -= (x >> 1) & 0x5555555555555555u;
+    x = (x & 0x3333333333333333u) + ((x >> 2) & 0x3333333333333333u);
+    x = (x + (x >> 4)) & 0x0f0f0f0f0f0f0f0fu;
+    return static_cast<size_t>((x * 0x0101010101010101u) >> 56);
+}
+
+// `values` as `count` copies of `value` (keeping the allocation), four lanes a store.
+template <typename T> void fillWith(std::vector<T>& values, size_t count, T value) {
+    static_assert(sizeof(T) == 4);
+    values.resize(count);
+    T* p = values.data();
+    size_t i = 0;
+#if defined(__SSE2__)
+    uint32_t bits;
+    std::memcpy(&bits, &value, sizeof bits);
+    const __m128i four = _mm_set1_epi32(static_cast<int32_t>(bits));
+    for (; i + 16 <= count; i += 16)
+        for (int k = 0; k < 16; k += 4)
+            _mm_storeu_si128(reinterpret_cast<__m128i*>(p + i + k), four);
+    for (; i + 4 <= count; i += 4) _mm_storeu_si128(reinterpret_cast<__m128i*>(p + i), four);
+#endif
+    for (; i < count; ++i) p[i] = value;
+}
+
+// The pixels of the rays of `mask` in `a` and (when not null) `b`, in the mask's order (kept
+// only grows: a coarse part's rays are a few thousand a render).
 void keepRays(const RayMask& mask, const Image& a, const Image* b, std::vector<Rgba>& kept) {
-    kept.clear();
-    for (int v = 0; v < mask.height; ++v)
-        for (int64_t q = 0; q < mask.words; ++q)
-            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
-                const int u = static_cast<int>(q * 64 + __builtin_ctzll(m));
-                kept.push_back(a.at(u, v));
-                if (b) kept.push_back(b->at(u, v));
-            }
+    size_t rays = 0;
+    for (const uint64_t word : mask.bits)
+        if (word) rays += bitCount(word);
+    if (b) rays *= 2;
+    if (kept.size() < rays) kept.resize(rays);
+    Rgba* out = kept.data();
+    const Rgba* pa = a.pixels().data();
+    const Rgba* pb = b ? b->pixels().data() : nullptr;
+    const size_t w = static_cast<size_t>(a.width());
+    auto keep = [&]<bool kBack>() {
+        for (int v = 0; v < mask.height; ++v) {
+            const uint64_t* row = mask.row(v);
+            const size_t at0 = static_cast<size_t>(v) * w;
+            for (int64_t q = 0; q < mask.words; ++q)
+                for (uint64_t m = row[q]; m; m &= m - 1) {
+                    const size_t at = at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(m));
+                    *out++ = pa[at];
+                    if constexpr (kBack) *out++ = pb[at];
+                }
+        }
+    };
+    if (pb)
+        keep.template operator()<true>();
+    else
+        keep.template operator()<false>();
+}
+
+// Whether two pixels differ in any bit.
+inline bool differs(const Rgba& x, const Rgba& y) {
+#if defined(__SSE2__)
+    const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(&x));
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(&y));
+    return _mm_movemask_epi8(_mm_cmpeq_epi32(a, b)) != 0xffff;
+#else
+    return std::memcmp(&x, &y, sizeof x) != 0;
+#endif
 }
 
 // Of the rays keepRays kept, those whose pixel in `a` (in `b`) is not what it was, bit for bit.
+// Their bounding windows too (RayMask::window).
 void raysChanged(const RayMask& mask, const Image& a, const Image* b, const std::vector<Rgba>& kept,
-                 RayMask& changedA, RayMask& changedB) {
-    changedA.reset(mask.width, mask.height);
-    changedB.reset(mask.width, mask.height);
-    auto differs = [](const Rgba& x, const Rgba& y) { return std::memcmp(&x, &y, sizeof x) != 0; };
-    size_t i = 0;
-    for (int v = 0; v < mask.height; ++v)
-        for (int64_t q = 0; q < mask.words; ++q)
-            for (uint64_t m = mask.row(v)[q]; m; m &= m - 1) {
+                 RayMask& changedA, RayMask& changedB, PixelWindow& windowA, PixelWindow& windowB) {
+    windowA = windowB = PixelWindow{mask.width, mask.height, 0, 0};
+    auto widen = [](PixelWindow& win, int v, int64_t q, uint64_t bits) {
+        win.x0 = std::min(win.x0, static_cast<int>(q * 64) + __builtin_ctzll(bits));
+        win.x1 = std::max(win.x1, static_cast<int>(q * 64) + 64 - __builtin_clzll(bits));
+        win.y0 = std::min(win.y0, v);
+        win.y1 = std::max(win.y1, v + 1);
+    };
+    // Shaped as the mask, not cleared: every word is written below.
+    for (RayMask* m : {&changedA, &changedB}) {
+        m->width = mask.width;
+        m->height = mask.height;
+        m->words = mask.words;
+        m->bits.resize(mask.bits.size());
+    }
+    const Rgba* in = kept.data();
+    const Rgba* pa = a.pixels().data();
+    const Rgba* pb = b ? b->pixels().data() : nullptr;
+    const size_t w = static_cast<size_t>(a.width());
+    uint64_t anyA = 0, anyB = 0;
+    for (int v = 0; v < mask.height; ++v) {
+        const uint64_t* row = mask.row(v);
+        const size_t at0 = static_cast<size_t>(v) * w;
+        uint64_t* outA = changedA.bits.data() + static_cast<size_t>(v) * mask.words;
+        uint64_t* outB = changedB.bits.data() + static_cast<size_t>(v) * mask.words;
+        for (int64_t q = 0; q < mask.words; ++q) {
+            uint64_t bitsA = 0, bitsB = 0;
+            for (uint64_t m = row[q]; m; m &= m - 1) {
                 const int bit = __builtin_ctzll(m);
-                const int u = static_cast<int>(q * 64 + bit);
-                const size_t word = static_cast<size_t>(v * mask.words + q);
-                if (differs(a.at(u, v), kept[i++])) {
-                    changedA.bits[word] |= uint64_t{1} << bit;
-                    changedA.any = true;
-                }
-                if (b && differs(b->at(u, v), kept[i++])) {
-                    changedB.bits[word] |= uint64_t{1} << bit;
-                    changedB.any = true;
-                }
+                const size_t at = at0 + static_cast<size_t>(q * 64 + bit);
+                bitsA |= static_cast<uint64_t>(differs(pa[at], *in++)) << bit;
+                if (pb) bitsB |= static_cast<uint64_t>(differs(pb[at], *in++)) << bit;
             }
+            outA[q] = bitsA;
+            outB[q] = bitsB;
+            if (bitsA) widen(windowA, v, q, bitsA);
+            if (bitsB) widen(windowB, v, q, bitsB);
+            anyA |= bitsA;
+            anyB |= bitsB;
+        }
+    }
+    changedA.any = anyA != 0;
+    changedB.any = anyB != 0;
 }
+
+// f(a, b) for each run [a, b) of set bits of a mask row in [ua, ub).
+template <typename F> void forRunsOfBits(const uint64_t* bits, int ua, int ub, F&& f) {
+    for (int q = ua >> 6; q <= (ub - 1) >> 6; ++q)
+        for (uint64_t m = bits[q]; m;) {
+            const int lo = __builtin_ctzll(m);
+            const uint64_t rest = ~(m >> lo);
+            const int len = rest ? __builtin_ctzll(rest) : 64 - lo;
+            const int a = std::max(q * 64 + lo, ua), e = std::min(q * 64 + lo + len, ub);
+            if (a < e) f(a, e);
+            m &= len + lo >= 64 ? 0 : ~uint64_t{0} << (lo + len);
+        }
+}
+
+#if defined(__SSE2__)
+// Pixels [ua, ub) of a row composed (with `bits`, only those set in it): the inner image's,
+// then for each of `shells` shells inside out, its front over that over its back (the
+// operations of composeUnder and composeOver, in their order). With kShells the count known
+// (0: not), the shells' rows stay in registers.
+template <size_t kShells>
+void composeRow(const Rgba* const* fronts, const Rgba* const* backs, size_t shells,
+                const Rgba* inner, Rgba* out, int ua, int ub, const uint64_t* bits) {
+    std::array<const Rgba*, kShells == 0 ? 1 : kShells> f{}, b{};
+    for (size_t n = 0; n < kShells; ++n) {
+        f[n] = fronts[n];
+        b[n] = backs[n];
+    }
+    auto span = [&](int a, int e) {
+#pragma GCC unroll 2
+        for (int u = a; u < e; ++u) {
+            __m128 c = loadPixel(inner[u]);
+            if constexpr (kShells == 0) {
+                for (size_t n = 0; n < shells; ++n)
+                    c = overLanes(overLanes(loadPixel(fronts[n][u]), c), loadPixel(backs[n][u]));
+            } else {
+                for (size_t n = 0; n < kShells; ++n)
+                    c = overLanes(overLanes(loadPixel(f[n][u]), c), loadPixel(b[n][u]));
+            }
+            storePixel(out[u], c);
+        }
+    };
+    if (bits)
+        forRunsOfBits(bits, ua, ub, span);
+    else
+        span(ua, ub);
+}
+#endif
 
 } // namespace
 
@@ -335,7 +461,7 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     const size_t pixels = static_cast<size_t>(w) * static_cast<size_t>(h);
     const bool occlude = options_.terminationTransmittance > 0 && sw.mode() != RenderMode::Mip;
     if (occlude) {
-        transmit_.assign(pixels, 1.0f);
+        fillWith(transmit_, pixels, 1.0f);
         cut_.resize(parts);
         used_.resize(parts);
         stops_.resize(parts);
@@ -343,8 +469,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             if (all_ || relattice[p] || cut_[p].width != w || cut_[p].height != h ||
                 used_[p].size() != pixels || stops_[p].size() != pixels) {
                 cut_[p].reset(w, h);
-                used_[p].assign(pixels, 1.0f);
-                stops_[p].assign(pixels, kStopsNever);
+                fillWith(used_[p], pixels, 1.0f);
+                fillWith(stops_[p], pixels, kStopsNever);
             }
     }
     // Which parts read changed data. A part reads its own samples' voxels (inside its outer
@@ -356,26 +482,27 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     masks_.resize(parts);
     for (RayMask& mask : masks_) mask.reset(sw.intermediateWidth(), sw.intermediateHeight());
     const int threads = std::clamp(options_.threads, 1, 64);
+    // Part i's changed boxes that it reads.
+    std::vector<std::vector<Box>> reads(parts);
+    if (!all_)
+        for (size_t p = 0; p < parts; ++p) {
+            const Box s = sw.voxelsRead(samples_[p]);
+            const bool hasInner = p < static_cast<size_t>(L);
+            const Box skip = hasInner ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
+            for (const Box& changed : changed_) {
+                if (!intersects(changed, s)) continue;
+                const Box read = intersection(changed, s);
+                if (hasInner && inside(read, skip)) continue;
+                if (hasInner)
+                    eachBoxOfDifference(read, skip, [&](const Box& b) { reads[p].push_back(b); });
+                else
+                    reads[p].push_back(read);
+            }
+        }
     // Marks part i's rays of the rows of `share`; whether it marked any.
     auto markPart = [&](int i, const RowShare& share) {
         const size_t p = static_cast<size_t>(i);
-        const Box s = sw.voxelsRead(samples_[p]);
-        RayMask& mask = masks_[p];
-        const Box skip = i < L ? sw.voxelsUnread(samples_[p + 1], samples_[p]) : Box{};
-        bool marked = false;
-        for (const Box& changed : changed_) {
-            if (!intersects(changed, s)) continue;
-            const Box read = intersection(changed, s);
-            if (i < L && inside(read, skip)) continue;
-            const std::vector<int32_t>* stops = occlude ? &stops_[p] : noStops;
-            if (i < L)
-                eachBoxOfDifference(read, skip, [&](const Box& b) {
-                    marked |= sw.markReads(b, mask, stops, share);
-                });
-            else
-                marked |= sw.markReads(read, mask, stops, share);
-        }
-        return marked;
+        return sw.markReads(reads[p], masks_[p], occlude ? &stops_[p] : noStops, share);
     };
     if (!all_ && threads == 1) {
         for (int i = 0; i <= L; ++i) {
@@ -455,22 +582,31 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             const RayMask& cut = cut_[p];
             // What the parts in front must let through for a ray to be cast (renderRows).
             const float hidden = static_cast<float>(options_.terminationTransmittance);
+            const int32_t* stops = stops_[p].data();
+            const float* now = transmit_.data();
+            const float* then = used_[p].data();
+            uint64_t added = 0;
             for (int v = 0; v < h; ++v) {
                 const uint64_t* c = cut.row(v);
                 uint64_t* m = mask.bits.data() + static_cast<size_t>(v) * mask.words;
-                for (int64_t q = 0; q < cut.words; ++q)
+                const size_t at0 = static_cast<size_t>(v) * w;
+                for (int64_t q = 0; q < cut.words; ++q) {
+                    uint64_t more = 0;
                     for (uint64_t bits = c[q] & ~m[q]; bits; bits &= bits - 1) {
-                        const int64_t u = q * 64 + __builtin_ctzll(bits);
-                        const size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(u);
+                        const int bit = __builtin_ctzll(bits);
+                        const size_t at = at0 + static_cast<size_t>(q * 64 + bit);
                         // (A ray hidden then, not cast, and hidden still would not be cast
                         // again: its pixels stay transparent.)
-                        const bool hiddenStill = stops_[p][at] == -1 && transmit_[at] <= hidden;
-                        if (transmit_[at] > used_[p][at] && !hiddenStill) {
-                            m[q] |= uint64_t{1} << (u & 63);
-                            mask.any = true;
-                            dirty[p] = 1;
-                        }
+                        const bool hiddenStill = stops[at] == -1 && now[at] <= hidden;
+                        more |= static_cast<uint64_t>(now[at] > then[at] && !hiddenStill) << bit;
                     }
+                    m[q] |= more;
+                    added |= more;
+                }
+            }
+            if (added) {
+                mask.any = true;
+                dirty[p] = 1;
             }
         }
         if (dirty[p] && !empty) {
@@ -482,42 +618,46 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 part.transmit = &transmit_;
                 part.cut = &cut_[p];
                 part.stops = &stops_[p];
-                // Remember what the parts in front let through when each ray was cast.
-                std::vector<float>& used = used_[p];
-                if (all_ || relattice[p]) {
-                    used = transmit_;
-                } else {
-                    const RayMask& mask = masks_[p];
-                    for (int v = 0; v < h; ++v) {
-                        const uint64_t* m = mask.row(v);
-                        for (int64_t q = 0; q < mask.words; ++q)
-                            for (uint64_t bits = m[q]; bits; bits &= bits - 1) {
-                                const size_t at =
-                                    static_cast<size_t>(v) * w +
-                                    static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
-                                used[at] = transmit_[at];
-                            }
-                    }
-                }
+                // Remember what the parts in front let through when each ray was cast (after
+                // a partial render, below, only for the rays it cut: used_ is read only there).
+                if (all_ || relattice[p]) used_[p] = transmit_;
             }
             // A coarse part redone in part: which of its rays come out other than they were (most
             // rays through empty space or behind opaque parts do not), for its fill and the
             // composition to redo only the pixels around those.
             const bool track = !all_ && !relattice[p] && lattices[p].shift > 0;
+            PixelWindow frontWindow, backWindow; // of the rays that changed
             if (track) keepRays(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_);
             stats_.render.add(sw.renderShell(samples_[p], inner, front_[p], back_[p], part));
+            if (occlude && !all_ && !relattice[p]) {
+                const RayMask& mask = masks_[p];
+                const RayMask& cut = cut_[p];
+                const float* now = transmit_.data(); // not changed by the render
+                float* then = used_[p].data();
+                for (int v = 0; v < h; ++v) {
+                    const uint64_t* m = mask.row(v);
+                    const uint64_t* c = cut.row(v);
+                    const size_t at0 = static_cast<size_t>(v) * w;
+                    for (int64_t q = 0; q < mask.words; ++q)
+                        for (uint64_t bits = m[q] & c[q]; bits; bits &= bits - 1) {
+                            const size_t at =
+                                at0 + static_cast<size_t>(q * 64 + __builtin_ctzll(bits));
+                            then[at] = now[at];
+                        }
+                }
+            }
             stats_.partsRendered += inner ? 2 : 1;
             frontChanged = true;
             if (track)
                 raysChanged(masks_[p], front_[p], inner ? &back_[p] : nullptr, kept_,
-                            frontRaysChanged_, backRaysChanged_);
+                            frontRaysChanged_, backRaysChanged_, frontWindow, backWindow);
             if (!all_ && lattices[p].shift == 0) addRays(masks_[p], changedPixels_);
             if (lattices[p].shift > 0) {
                 // The pixels a changed lattice ray is interpolated into: within 2^s - 1 of it.
                 PixelWindow fill{0, 0, w, h};
                 const int reach = (1 << lattices[p].shift) - 1;
                 if (track) {
-                    fill = unite(frontRaysChanged_.window(), backRaysChanged_.window());
+                    fill = unite(frontWindow, backWindow);
                     fill = fill.empty() ? PixelWindow{}
                                         : PixelWindow{fill.x0 - reach, fill.y0 - reach,
                                                       fill.x1 + reach, fill.y1 + reach};
@@ -564,11 +704,22 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             const PixelWindow next = sw.raysMeeting(samples_[p + 1]);
             const int x0 = std::max(next.x0 - kMargin, 0), x1 = std::min(next.x1 + kMargin, w);
             const Rgba* f = front_[p].pixels().data();
-            for (int v = std::max(next.y0 - kMargin, 0); v < std::min(next.y1 + kMargin, h); ++v)
-                for (size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(x0),
-                            end = static_cast<size_t>(v) * w + static_cast<size_t>(x1);
-                     at < end; ++at)
-                    transmit_[at] *= 1.0f - f[at].a;
+            float* t = transmit_.data();
+            for (int v = std::max(next.y0 - kMargin, 0); v < std::min(next.y1 + kMargin, h); ++v) {
+                size_t at = static_cast<size_t>(v) * w + static_cast<size_t>(x0);
+                const size_t end = static_cast<size_t>(v) * w + static_cast<size_t>(x1);
+#if defined(__SSE2__)
+                // Four pixels' alphas gathered into one register: the same operations per lane.
+                const __m128 one = _mm_set1_ps(1.0f);
+                for (; at + 4 <= end; at += 4) {
+                    const __m128 ba01 = _mm_unpackhi_ps(loadPixel(f[at]), loadPixel(f[at + 1]));
+                    const __m128 ba23 = _mm_unpackhi_ps(loadPixel(f[at + 2]), loadPixel(f[at + 3]));
+                    const __m128 alpha = _mm_movehl_ps(ba23, ba01);
+                    _mm_storeu_ps(t + at, _mm_mul_ps(_mm_loadu_ps(t + at), _mm_sub_ps(one, alpha)));
+                }
+#endif
+                for (; at < end; ++at) t[at] *= 1.0f - f[at].a;
+            }
         }
         if (!dirty[p]) continue;
         if (empty) {
@@ -598,7 +749,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     // The composition of pixels [ua, ub) of row v, pixel by pixel: what composeUnder,
     // composeOver (composeMax) do image by image, the same operations in the same order.
     constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
-    auto composeSpan = [&](int v, int ua, int ub) {
+    // With `bits`, only the pixels set in that mask row.
+    auto composeSpan = [&](int v, int ua, int ub, const uint64_t* bits) {
 #if defined(__SSE2__)
         if (!mip && shown.size() <= kMaxShown) {
             // The row's pixels of each image, inside out.
@@ -607,37 +759,59 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
                 fronts[n] = &front_[shown[n]].at(0, v);
                 backs[n] = &back_[shown[n]].at(0, v);
             }
-            const Rgba* inner = &front_[static_cast<size_t>(L)].at(0, v);
+            const Rgba* in = &front_[static_cast<size_t>(L)].at(0, v);
             Rgba* out = &composed_.at(0, v);
-            for (int u = ua; u < ub; ++u) {
-                __m128 c = loadPixel(inner[u]);
-                for (size_t n = 0; n < shown.size(); ++n)
-                    c = overLanes(overLanes(loadPixel(fronts[n][u]), c), loadPixel(backs[n][u]));
-                storePixel(out[u], c);
+            const size_t n = shown.size();
+            const Rgba* const* f = fronts.data();
+            const Rgba* const* b = backs.data();
+            // Shells with samples are few (those the fovea's ROI did not reach the border in).
+            switch (n) {
+            case 1:
+                composeRow<1>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 2:
+                composeRow<2>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 3:
+                composeRow<3>(f, b, n, in, out, ua, ub, bits);
+                break;
+            case 4:
+                composeRow<4>(f, b, n, in, out, ua, ub, bits);
+                break;
+            default:
+                composeRow<0>(f, b, n, in, out, ua, ub, bits);
+                break;
             }
             return;
         }
 #endif
-        for (int u = ua; u < ub; ++u) {
-            Rgba c = front_[static_cast<size_t>(L)].at(u, v);
-            for (const size_t p : shown) {
-                const Rgba& f = front_[p].at(u, v);
-                const Rgba& b = back_[p].at(u, v);
-                if (mip) {
-                    c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
-                         std::max(c.a, f.a)};
-                    c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
-                         std::max(c.a, b.a)};
-                } else {
-                    c = over(over(f, c), b);
+        auto span = [&](int a, int e) {
+            for (int u = a; u < e; ++u) {
+                Rgba c = front_[static_cast<size_t>(L)].at(u, v);
+                for (const size_t p : shown) {
+                    const Rgba& f = front_[p].at(u, v);
+                    const Rgba& b = back_[p].at(u, v);
+                    if (mip) {
+                        c = {std::max(c.r, f.r), std::max(c.g, f.g), std::max(c.b, f.b),
+                             std::max(c.a, f.a)};
+                        c = {std::max(c.r, b.r), std::max(c.g, b.g), std::max(c.b, b.b),
+                             std::max(c.a, b.a)};
+                    } else {
+                        c = over(over(f, c), b);
+                    }
                 }
+                composed_.at(u, v) = c;
             }
-            composed_.at(u, v) = c;
-        }
+        };
+        if (bits)
+            forRunsOfBits(bits, ua, ub, span);
+        else
+            span(ua, ub);
     };
     auto composeWindow = [&](const PixelWindow& win, const RowShare& share) {
-        share.forRows(win.y0, win.y1,
-                      [&](int64_t v) { composeSpan(static_cast<int>(v), win.x0, win.x1); });
+        share.forRows(win.y0, win.y1, [&](int64_t v) {
+            composeSpan(static_cast<int>(v), win.x0, win.x1, nullptr);
+        });
     };
     if (full && threads > 1) {
         // Rows shared over the threads, into the kept image.
@@ -669,17 +843,8 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
     if (window.empty()) return image_;
     auto composeChanged = [&](const RowShare& share) {
         share.forRows(window.y0, window.y1, [&](int64_t row) {
-            const uint64_t* bits = changedPixels_.row(static_cast<int>(row));
-            for (int64_t q = window.x0 >> 6; q <= (window.x1 - 1) >> 6; ++q)
-                for (uint64_t m = bits[q]; m;) {
-                    // A run of set bits at a time.
-                    const int lo = __builtin_ctzll(m);
-                    const uint64_t rest = ~(m >> lo);
-                    const int len = rest ? __builtin_ctzll(rest) : 64 - lo;
-                    composeSpan(static_cast<int>(row), static_cast<int>(q * 64 + lo),
-                                static_cast<int>(q * 64 + lo + len));
-                    m &= len + lo >= 64 ? 0 : ~uint64_t{0} << (lo + len);
-                }
+            const int v = static_cast<int>(row);
+            composeSpan(v, window.x0, window.x1, changedPixels_.row(v));
         });
     };
     if (threads == 1)

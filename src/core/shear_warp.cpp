@@ -180,6 +180,20 @@ bool lastVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vec
     hi.assign(c.hi.begin(), c.hi.end());
     return true;
 }
+// The cache's masks themselves where they are this key's (no copy: a progressive update's
+// masks are the last frame's, updated, and that frame's are not asked for again), leaving the
+// cache empty; false, taking nothing, where they are not.
+bool takeVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
+                 std::vector<int64_t>& hi) {
+    VisibleCache& c = visibleCache();
+    const std::lock_guard lock(c.mutex);
+    if (!(c.key == key) || !key.table) return false;
+    std::swap(c.visible, visible);
+    std::swap(c.lo, lo);
+    std::swap(c.hi, hi);
+    c.key = VisibleKey{};
+    return true;
+}
 // Hands a finished frame's masks to the cache (no copy), and the cache's old ones back.
 void keepVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vector<int64_t>& lo,
                  std::vector<int64_t>& hi) {
@@ -189,6 +203,56 @@ void keepVisible(const VisibleKey& key, std::vector<uint64_t>& visible, std::vec
     std::swap(c.visible, visible);
     std::swap(c.lo, lo);
     std::swap(c.hi, hi);
+}
+} // namespace
+
+namespace {
+// Where a progressive update's changed bricks go in the kept masks (see the constructor).
+struct BrickPlaces {
+    uint32_t bgx, bgxy; // brick grid: x, x·y
+    int64_t xEnd;       // bricks along x inside the extent
+    int64_t bx, by, bz; // a brick's first bit, per brick along x, y, z
+    int64_t rx, ry, rz; // a brick's mask row, per brick along x, y, z
+    int64_t pad;        // bits before a mask row's first brick
+    uint64_t* words;    // the masks
+    uint8_t* rows;      // per mask row: redone
+};
+// Sets or clears each changed brick's bits: a function of its own so that its loop keeps its
+// few values in registers (in the constructor most of them lived on the stack). Changed bricks
+// come in runs along x (a cell's rows of bricks): the next of a run is one brick on, in the same
+// mask row where x is the i axis (kXIsI), else in the next.
+template <bool kXIsI, bool kSkip>
+__attribute__((noinline)) void
+updateChangedBricks(const BrickPlaces& g, const std::vector<uint32_t>& changed,
+                    const uint32_t* bins, const ClassifyTable& table) {
+    const int64_t step = kXIsI ? int64_t{1} << LayeredVolume::kBrickShift : g.bx;
+    uint64_t* const words = g.words;
+    const int64_t xEnd = g.xEnd;
+    int64_t x = xEnd, bit = 0, row = 0;
+    uint32_t prev = ~uint32_t{0};
+    for (const uint32_t b : changed) {
+        if (b == prev + 1 && x + 1 < xEnd) {
+            ++x;
+            bit += step;
+            if constexpr (!kXIsI) {
+                row += g.rx;
+                g.rows[row] = 1;
+            }
+        } else {
+            x = b % g.bgx;
+            const int64_t y = b % g.bgxy / g.bgx, z = b / g.bgxy;
+            bit = x * g.bx + y * g.by + z * g.bz + g.pad;
+            row = x * g.rx + y * g.ry + z * g.rz;
+            g.rows[row] = 1;
+        }
+        prev = b;
+        const uint32_t v = bins[b];
+        const int first = static_cast<int>(v & 0xffff), last = static_cast<int>(v >> 16);
+        const bool on = first <= last && (!kSkip || !table.transparentBins(first, last));
+        const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
+        uint64_t& word = words[bit >> 6];
+        word = on ? word | mask : word & ~mask;
+    }
 }
 } // namespace
 
@@ -382,48 +446,40 @@ ShearWarp::ShearWarp(const LayeredVolume& volume, const TransferFunction& tf, co
         const size_t words = brickRows * static_cast<size_t>(maskWords_);
         if (update.changed && update.from != 0 &&
             static_cast<int64_t>(update.changed->size()) * 2 < bEnd[0] * bEnd[1] * bEnd[2] &&
-            lastVisible(from, visible_, visibleLo_, visibleHi_) && visible_.size() == words &&
+            takeVisible(from, visible_, visibleLo_, visibleHi_) && visible_.size() == words &&
             visibleLo_.size() == brickRows && visibleHi_.size() == brickRows) {
             masksUpdated_ = true;
             std::vector<uint8_t> touched(brickRows, 0);
-            // In plain locals (not arrays in memory that the stores below could alias), so that
-            // they stay in registers. Brick grids fit 32 bits (bricks are numbered by uint32_t).
-            const uint32_t bgx = static_cast<uint32_t>(bg[0]),
-                           bgxy = bgx * static_cast<uint32_t>(bg[1]);
+            // Brick grids fit 32 bits (bricks are numbered by uint32_t).
+            const uint32_t bgx = static_cast<uint32_t>(bg[0]);
             int64_t rowStride[3]; // a brick's mask row: (brick k, brick j)
             rowStride[axis_[0]] = 0;
             rowStride[axis_[1]] = 1;
             rowStride[axis_[2]] = brickRowsJ_;
-            const int64_t bx = bitStride[0], by = bitStride[1], bz = bitStride[2];
-            const int64_t rx = rowStride[0], ry = rowStride[1], rz = rowStride[2];
-            uint64_t* const maskWords = visible_.data();
-            uint8_t* const rows = touched.data();
-            const uint32_t* const bins = brickBins.data();
-            const ClassifyTable& table = *tableRef_;
-            // Changed bricks come in runs along x (a cell's rows of bricks): the next of a run
-            // is one brick on, in the same mask row.
+            const BrickPlaces places{bgx,
+                                     bgx * static_cast<uint32_t>(bg[1]),
+                                     bEnd[0],
+                                     bitStride[0],
+                                     bitStride[1],
+                                     bitStride[2],
+                                     rowStride[0],
+                                     rowStride[1],
+                                     rowStride[2],
+                                     kMaskPad,
+                                     visible_.data(),
+                                     touched.data()};
             // (The bricks changed all lie inside the extent: LayeredVolume bins no others.)
-            const int64_t xEnd = bEnd[0];
-            int64_t x = xEnd, bit = 0;
-            uint32_t prev = ~uint32_t{0};
-            for (const uint32_t b : *update.changed) {
-                if (b == prev + 1 && x + 1 < xEnd) {
-                    ++x;
-                    bit += bx;
-                } else {
-                    x = b % bgx;
-                    const int64_t y = b % bgxy / bgx, z = b / bgxy;
-                    bit = x * bx + y * by + z * bz + kMaskPad;
-                    rows[x * rx + y * ry + z * rz] = 1;
-                }
-                prev = b;
-                const uint32_t v = bins[b];
-                const int first = static_cast<int>(v & 0xffff), last = static_cast<int>(v >> 16);
-                const bool on = first <= last && (!skip || !table.transparentBins(first, last));
-                const uint64_t mask = uint64_t{0xf} << (bit & 63); // a brick's 4 bits, one word
-                uint64_t& word = maskWords[bit >> 6];
-                word = on ? word | mask : word & ~mask;
-            }
+            const std::vector<uint32_t>& changed = *update.changed;
+            const ClassifyTable& table = *tableRef_;
+            const bool xIsI = axis_[0] == 0;
+            if (xIsI && skip)
+                updateChangedBricks<true, true>(places, changed, brickBins.data(), table);
+            else if (xIsI)
+                updateChangedBricks<true, false>(places, changed, brickBins.data(), table);
+            else if (skip)
+                updateChangedBricks<false, true>(places, changed, brickBins.data(), table);
+            else
+                updateChangedBricks<false, false>(places, changed, brickBins.data(), table);
             for (size_t r = 0; r < brickRows; ++r)
                 if (touched[r]) rowSpan(r);
         } else {
@@ -1661,8 +1717,7 @@ Box ShearWarp::voxelsUnread(const Box& inner, const Box& outer) const {
     return r;
 }
 
-bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops,
-                          const RowShare& share) const {
+bool ShearWarp::readsOf(const Box& box, ReadRect& r) const {
     int64_t lo[3], hi[3]; // [lo, hi) in (i, j, k), cut to the domain
     for (int a = 0; a < 3; ++a) {
         const int obj = axis_[a];
@@ -1678,41 +1733,154 @@ bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32
                   fiMax = std::max(floorI_[k0], floorI_[k1]);
     const int64_t fjMin = std::min(floorJ_[k0], floorJ_[k1]),
                   fjMax = std::max(floorJ_[k0], floorJ_[k1]);
-    if (!stops)
-        return rays.add(lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin, share);
-    // The box's first slice in traversal order.
-    const int64_t first = forward_ ? lo[2] : n_[2] - hi[2];
-    const int64_t ua = std::max<int64_t>(lo[0] - 1 - fiMax, 0),
-                  ub = std::min<int64_t>(hi[0] - fiMin, width_);
-    const int64_t va = std::max<int64_t>(lo[1] - 1 - fjMax, 0),
-                  vb = std::min<int64_t>(hi[1] - fjMin, height_);
+    r = {lo[0] - 1 - fiMax, hi[0] - fiMin, lo[1] - 1 - fjMax, hi[1] - fjMin,
+         forward_ ? lo[2] : n_[2] - hi[2]};
+    return true;
+}
+
+namespace {
+
+// Sets the bits of row `row` of a RayMask for the rays u of [ua, ub) with stop[u] >= first (they
+// had not stopped before slice `first`); whether it set any.
+bool markNotStoppedBefore(const int32_t* stop, uint64_t* row, int64_t ua, int64_t ub,
+                          int64_t first) {
+    bool marked = false;
+    int64_t u = ua;
+#if defined(__SSE2__)
+    // Four rays a compare: a row of a shell's projection is hundreds of them.
+    const __m128i before = _mm_set1_epi32(static_cast<int32_t>(first - 1));
+    uint64_t any = 0;
+    for (; u + 4 <= ub; u += 4) {
+        const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
+        const uint64_t bits =
+            static_cast<uint64_t>(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, before))));
+        const int at = static_cast<int>(u & 63);
+        row[u >> 6] |= bits << at;
+        // Bits past the word go to the next (rows are padded with one).
+        if (at > 60) row[(u >> 6) + 1] |= bits >> (64 - at);
+        any |= bits;
+    }
+    marked = any != 0;
+#endif
+    for (; u < ub; ++u)
+        if (stop[u] >= first) {
+            row[u >> 6] |= uint64_t{1} << (u & 63);
+            marked = true;
+        }
+    return marked;
+}
+
+} // namespace
+
+bool ShearWarp::markReads(const Box& box, RayMask& rays, const std::vector<int32_t>* stops,
+                          const RowShare& share) const {
+    ReadRect r;
+    if (!readsOf(box, r)) return false;
+    if (!stops) return rays.add(r.u0, r.u1, r.v0, r.v1, share);
+    const int64_t ua = std::max<int64_t>(r.u0, 0), ub = std::min<int64_t>(r.u1, width_);
+    const int64_t va = std::max<int64_t>(r.v0, 0), vb = std::min<int64_t>(r.v1, height_);
     bool marked = false;
     share.forRows(va, vb, [&](int64_t v) {
-        const int32_t* stop = stops->data() + v * width_;
-        uint64_t* row = rays.bits.data() + v * rays.words;
-        int64_t u = ua;
+        marked |= markNotStoppedBefore(stops->data() + v * width_,
+                                       rays.bits.data() + v * rays.words, ua, ub, r.first);
+    });
+    if (marked && share.whole()) rays.any = true;
+    return marked;
+}
+
+bool ShearWarp::markReads(const std::vector<Box>& boxes, RayMask& rays,
+                          const std::vector<int32_t>* stops, const RowShare& share) const {
+    if (!stops) {
+        bool marked = false;
+        for (const Box& box : boxes) marked |= markReads(box, rays, nullptr, share);
+        return marked;
+    }
+    // Each box's rays, clipped. A ray several boxes share is tested once, against the earliest
+    // first slice of them (it had not stopped before one exactly when it had not stopped before
+    // that one): per row, the boxes' spans are painted latest first slice first into a row of
+    // thresholds, then the row's rays are compared with them in one pass.
+    std::vector<ReadRect> rects;
+    rects.reserve(boxes.size());
+    int64_t va = height_, vb = 0;
+    for (const Box& box : boxes) {
+        ReadRect r;
+        if (!readsOf(box, r)) continue;
+        r.u0 = std::max<int64_t>(r.u0, 0);
+        r.u1 = std::min<int64_t>(r.u1, width_);
+        r.v0 = std::max<int64_t>(r.v0, 0);
+        r.v1 = std::min<int64_t>(r.v1, height_);
+        if (r.u0 >= r.u1 || r.v0 >= r.v1) continue;
+        va = std::min(va, r.v0);
+        vb = std::max(vb, r.v1);
+        rects.push_back(r);
+    }
+    std::sort(rects.begin(), rects.end(),
+              [](const ReadRect& a, const ReadRect& b) { return a.first > b.first; });
+    // Per ray of the row, the last slice before the first one it must not have stopped before
+    // (first - 1 >= -1); kNone where no box is read: no stop is greater.
+    constexpr int32_t kNone = std::numeric_limits<int32_t>::max();
+    std::vector<int32_t> before(static_cast<size_t>(width_), kNone);
+    auto paint = [&](int64_t u0, int64_t u1, int32_t value) {
+        int32_t* p = before.data();
+        int64_t u = u0;
 #if defined(__SSE2__)
-        // Four rays a compare: a row of a shell's projection is hundreds of them, and a change
-        // is many boxes over the same rows.
-        const __m128i before = _mm_set1_epi32(static_cast<int32_t>(first - 1));
+        const __m128i v4 = _mm_set1_epi32(value);
+        for (; u + 4 <= u1; u += 4) _mm_storeu_si128(reinterpret_cast<__m128i*>(p + u), v4);
+#endif
+        for (; u < u1; ++u) p[u] = value;
+    };
+    // Rows between two consecutive ends of the boxes' rows meet the same boxes: their row of
+    // thresholds is painted once.
+    std::vector<int64_t> ends;
+    for (const ReadRect& r : rects) {
+        ends.push_back(r.v0);
+        ends.push_back(r.v1);
+    }
+    std::sort(ends.begin(), ends.end());
+    int64_t paintedTo = -1;      // `before` holds the rows [.., paintedTo) meet
+    int64_t ua = width_, ub = 0; // and is painted over [ua, ub)
+    bool marked = false;
+    share.forRows(va, vb, [&](int64_t v) {
+        const auto next = std::upper_bound(ends.begin(), ends.end(), v);
+        const int64_t to = next == ends.end() ? vb : *next;
+        if (to != paintedTo) {
+            paintedTo = to;
+            if (ua < ub) paint(ua, ub, kNone);
+            ua = width_;
+            ub = 0;
+            for (const ReadRect& r : rects) {
+                if (v < r.v0 || v >= r.v1) continue;
+                paint(r.u0, r.u1, static_cast<int32_t>(r.first - 1));
+                ua = std::min(ua, r.u0);
+                ub = std::max(ub, r.u1);
+            }
+        }
+        if (ua >= ub) return;
+        const int32_t* stop = stops->data() + v * width_;
+        const int32_t* last = before.data();
+        uint64_t* row = rays.bits.data() + v * rays.words;
         uint64_t any = 0;
-        for (; u + 4 <= ub; u += 4) {
-            const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
-            const uint64_t bits = static_cast<uint64_t>(
-                _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, before))));
-            const int at = static_cast<int>(u & 63);
-            row[u >> 6] |= bits << at;
-            // Bits past the word go to the next (rows are padded with one).
-            if (at > 60) row[(u >> 6) + 1] |= bits >> (64 - at);
+        // A word of the mask at a time, from four rays a compare (groups of four from a
+        // multiple of four, so that a group never straddles two words).
+        int64_t u = ua;
+        while (u < ub) {
+            const int64_t q = u >> 6, end = std::min(ub, (q + 1) * 64);
+            uint64_t bits = 0;
+#if defined(__SSE2__)
+            for (; (u & 3) && u < end; ++u) bits |= uint64_t{stop[u] > last[u]} << (u & 63);
+            for (; u + 4 <= end; u += 4) {
+                const __m128i s4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(stop + u));
+                const __m128i b4 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(last + u));
+                bits |= static_cast<uint64_t>(
+                            _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(s4, b4))))
+                        << (u & 63);
+            }
+#endif
+            for (; u < end; ++u) bits |= uint64_t{stop[u] > last[u]} << (u & 63);
+            row[q] |= bits;
             any |= bits;
         }
         marked |= any != 0;
-#endif
-        for (; u < ub; ++u)
-            if (stop[u] >= first) {
-                row[u >> 6] |= uint64_t{1} << (u & 63);
-                marked = true;
-            }
     });
     if (marked && share.whole()) rays.any = true;
     return marked;
