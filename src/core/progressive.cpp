@@ -192,7 +192,10 @@ inline size_t bitCount(uint64_t x) {
 // `values` as `count` copies of `value` (keeping the allocation), four lanes a store.
 template <typename T> void fillWith(std::vector<T>& values, size_t count, T value) {
     static_assert(sizeof(T) == 4);
-    values.resize(count);
+    if (values.size() != count) { // (resize would write every value twice)
+        values.assign(count, value);
+        return;
+    }
     T* p = values.data();
     size_t i = 0;
 #if defined(__SSE2__)
