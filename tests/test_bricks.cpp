@@ -5,6 +5,7 @@
 #include "node_cache.h"
 #include "phantoms.h"
 #include "prep.h"
+#include "progressive.h"
 #include "readers.h"
 #include "render_test_util.h"
 #include "schedule.h"
@@ -321,4 +322,41 @@ TEST(Bricks, visibilityMasksUpdatedByAProgressiveUpdateEqualOnesBuiltAfresh) {
                 }
                 EXPECT_GT(updated, 0) << "no update went through the kept masks";
             }
+}
+
+TEST(Bricks, progressiveImagesAlongEachPrincipalAxisEqualFreshRendersOfTheHeldVolume) {
+    // The image a stale mask would spoil: an update whose kept masks missed visible bricks skips
+    // their rays (at yaw 120 / pitch -35 and 0 / 80 that once moved pixels by up to 1.0). Every
+    // iteration of both schemes equals a fresh render of the same held volume, which builds its
+    // masks over every brick. Without termination, so the two are the same rays bit for bit.
+    const Store* store = mriStore();
+    if (!store) GTEST_SKIP() << "ch2.nii.gz not installed (Debian package mricron-data)";
+    const TransferFunction skin = transferFunctionPreset("mri-skin");
+    RenderOptions options;
+    options.terminationTransmittance = 0;
+    for (const auto& [yaw, pitch] : {std::pair{120.0, -35.0}, {0.0, 80.0}, {30.0, 20.0}})
+        for (const Scheme scheme : {Scheme::RegionBased, Scheme::CoarseToFine}) {
+            const FoveaRequest fovea{{100, 105, 75}, 50};
+            const View view = fovea::testing::makeView(yaw, pitch, 64, 64);
+            NodeCache cache(*store);
+            LayeredVolume volume = makeLayeredVolume(*store);
+            ProgressiveRenderer renderer(skin, view, options);
+            renderer.setFovea(store->layout(), fovea);
+            int iteration = 0;
+            for (const auto& keys : makeSchedule(store->layout(), fovea, scheme).iterations) {
+                ++iteration;
+                for (const NodeKey& k : keys) cache.insertFromStore(*store, k, &volume);
+                const Image& image = renderer.update(volume);
+                // Another transfer function's render takes the kept masks' place, so the fresh
+                // render builds its own.
+                {
+                    const ShearWarp other(volume, transferFunctionPreset("mri-grey"), view,
+                                          options);
+                }
+                ProgressiveRenderer fresh(skin, view, options);
+                fresh.setFovea(store->layout(), fovea);
+                EXPECT_LE(maxChannelDifference(image, fresh.update(volume)), 1e-5)
+                    << schemeName(scheme) << " iteration " << iteration << ", yaw " << yaw;
+            }
+        }
 }

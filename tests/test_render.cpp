@@ -108,11 +108,14 @@ TEST_P(ProgressiveInvariant, lastImageEqualsOneShotRenderOfHeldVolume) {
     EXPECT_GT(alpha, 100.0);
 }
 
-INSTANTIATE_TEST_SUITE_P(SchemesAndViews, ProgressiveInvariant,
-                         ::testing::Values(Case{Scheme::RegionBased, 0, 0},
-                                           Case{Scheme::RegionBased, 30, 20},
-                                           Case{Scheme::CoarseToFine, 0, 0},
-                                           Case{Scheme::CoarseToFine, 30, 20}));
+INSTANTIATE_TEST_SUITE_P(
+    SchemesAndViews, ProgressiveInvariant,
+    // Views along z, and along x (yaw 120 / pitch -35) and y (0 / 80):
+    // per axis the kept brick masks and runs are laid out otherwise.
+    ::testing::Values(Case{Scheme::RegionBased, 0, 0}, Case{Scheme::RegionBased, 30, 20},
+                      Case{Scheme::RegionBased, 120, -35}, Case{Scheme::RegionBased, 0, 80},
+                      Case{Scheme::CoarseToFine, 0, 0}, Case{Scheme::CoarseToFine, 30, 20},
+                      Case{Scheme::CoarseToFine, 120, -35}, Case{Scheme::CoarseToFine, 0, 80}));
 
 namespace {
 
