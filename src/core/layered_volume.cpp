@@ -126,6 +126,14 @@ LayeredVolume::LayeredVolume(const Layout& layout, const VolumeInfo& info, float
     for (int a = 0; a < 3; ++a) brickGrid_[a] = layout.padded()[a] >> kBrickShift;
     const size_t bricks = static_cast<size_t>(voxelCount(brickGrid_));
     brickBins_.assign(bricks, kEmptyBrick);
+    // The two lists of changed bricks (swapped every update) get room for every brick now,
+    // written once: an update never grows them nor pays the first touch of their pages (about
+    // 9 us a page on our machines; 0.5 ms of a region-based iteration 2 on the MRI head).
+    changedBy_.resize(1);
+    for (std::vector<uint32_t>* list : {&changedBy_[0], &bricksChanged_}) {
+        list->assign(bricks, 0);
+        list->clear();
+    }
     bricksStamp_ = contentStamp_;
 }
 
