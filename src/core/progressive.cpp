@@ -751,10 +751,10 @@ const Image& ProgressiveRenderer::update(const LayeredVolume& volume) {
             shown.push_back(static_cast<size_t>(i));
     // The composition of pixels [ua, ub) of row v, pixel by pixel: what composeUnder,
     // composeOver (composeMax) do image by image, the same operations in the same order.
-    constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
     // With `bits`, only the pixels set in that mask row.
     auto composeSpan = [&](int v, int ua, int ub, const uint64_t* bits) {
 #if defined(__SSE2__)
+        constexpr size_t kMaxShown = kMaxLayers; // shells below L, at most this deep
         if (!mip && shown.size() <= kMaxShown) {
             // The row's pixels of each image, inside out.
             std::array<const Rgba*, kMaxShown> fronts, backs;
