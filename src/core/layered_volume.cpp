@@ -244,10 +244,11 @@ const std::vector<uint32_t>& LayeredVolume::brickBins(int threads) const {
         }
         // A handful of changed cells is not worth a thread.
         const int shares = dirtyCells_.size() < 8 ? 1 : std::clamp(threads, 1, 64);
-        if (changedBy_.size() < static_cast<size_t>(shares)) {
+        // (Each on its own: the constructor makes the first changed list, not its scratch.)
+        if (changedBy_.size() < static_cast<size_t>(shares))
             changedBy_.resize(static_cast<size_t>(shares));
+        if (scratch_.size() < static_cast<size_t>(shares))
             scratch_.resize(static_cast<size_t>(shares));
-        }
         // Room for every brick the update may change, so the lists do not grow by copies (pages
         // of the room not written are never touched).
         const int64_t perCell = std::max<int64_t>(1, cellSide_ >> kBrickShift);
