@@ -110,8 +110,9 @@ TEST_P(ProgressiveInvariant, lastImageEqualsOneShotRenderOfHeldVolume) {
 
 INSTANTIATE_TEST_SUITE_P(
     SchemesAndViews, ProgressiveInvariant,
-    // Views along z, and along x (yaw 120 / pitch -35) and y (0 / 80):
-    // per axis the kept brick masks and runs are laid out otherwise.
+    // Views along z, and along x (yaw 120 / pitch -35) and y (0 / 80), whose slices, shears
+    // and masks are laid out otherwise. (This volume is too small for an update to go through
+    // the kept brick masks: Bricks.progressiveImagesAlongEachPrincipalAxis... checks those.)
     ::testing::Values(Case{Scheme::RegionBased, 0, 0}, Case{Scheme::RegionBased, 30, 20},
                       Case{Scheme::RegionBased, 120, -35}, Case{Scheme::RegionBased, 0, 80},
                       Case{Scheme::CoarseToFine, 0, 0}, Case{Scheme::CoarseToFine, 30, 20},
