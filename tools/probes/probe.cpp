@@ -10,6 +10,7 @@
 //   instr full|N    the work callgrind counts: a full shaded frame, or region-based iteration N
 //                   (layer rays), with instrumentation on only around it
 #include "foveated_render.h"
+#include "image.h"
 #include "node_cache.h"
 #include "progressive.h"
 #include "shear_warp.h"
@@ -17,7 +18,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -43,17 +43,6 @@ View makeView(double yaw, double pitch) {
 
 unsigned long long hashOf(const Image& image) {
     return XXH64(image.pixels().data(), image.pixels().size_bytes(), 0);
-}
-
-double maxDifference(const Image& a, const Image& b) {
-    double m = 0;
-    for (size_t i = 0; i < a.pixels().size(); ++i) {
-        const Rgba& p = a.pixels()[i];
-        const Rgba& q = b.pixels()[i];
-        m = std::max({m, double{std::abs(p.r - q.r)}, double{std::abs(p.g - q.g)},
-                      double{std::abs(p.b - q.b)}, double{std::abs(p.a - q.a)}});
-    }
-    return m;
 }
 
 void holdEverything(const Store& store, NodeCache& cache, LayeredVolume& volume) {
@@ -121,7 +110,7 @@ void fresh(const Store& store) {
                     }
                     ProgressiveRenderer again(tf, makeView(yaw, pitch), RenderOptions{});
                     again.setFovea(store.layout(), kFovea);
-                    worst = std::max(worst, maxDifference(got, again.update(volume)));
+                    worst = std::max(worst, maxChannelDifference(got, again.update(volume)));
                 }
                 std::printf(" %s %.2e", std::string(schemeName(scheme)).c_str(), worst);
             }
